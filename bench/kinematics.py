@@ -3,7 +3,7 @@ torque map for every shipped device, the plain-float path (what the 1 kHz loop c
 the numpy path (tools, tests, the CLI), and a bare ``np.linalg.solve`` of a 3x3 system
 measured in the same run as the unit.
 
-Paths per device (``host.devices.base``):
+Paths per device (``devices.base``):
 - FK: ``tip(q)`` (plain) vs ``forward(q)`` (numpy path, all candidates);
 - Jacobian: ``jacobian_floats(q)`` where a device has one (SPBS: J = B^-1 A of seed 000
   eq (30)) vs ``tip_jacobian(q)``;
@@ -25,7 +25,7 @@ import numpy as np
 from rich.table import Table
 
 from bench.timing import calibrate_number, per_call_ns, report_console
-from host.devices import DeviceModel, available_devices, load_device
+from devices import DeviceModel, available_devices, load_device
 
 GOAL_DEVICE = "spbs"
 GOAL_RATIO = 5.0

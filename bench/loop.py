@@ -16,9 +16,9 @@ from rich.table import Table
 
 from bench.pingpong import measure as ping_measure
 from bench.timing import report_console
-from das_emulator.process import EmulatorProcess
-from host.aio import run as run_async
 from host.session import HostSession, RunOptions
+from host.testing import EmulatorProcess
+from runtime.aio import run as run_async
 
 GOALS = {"asyncio": 0.8, "busy-poll": 0.5}
 

@@ -27,11 +27,12 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 from bench.pingpong import measure as ping_measure
-from das_emulator.process import EmulatorProcess
 from das_emulator.profiles import PROFILES, TABLE2_TCP_WINXP_HZ, TABLE3_UDP_LINUX_HZ
-from host.aio import run as run_async
 from host.session import DRIVERS, HostSession, RunOptions
+from host.testing import EmulatorProcess
+from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_SIZES, SAMPLE_SIZES
+from runtime.aio import run as run_async
 
 #: the paper's rows per transport: (rx, tx) -> mean sampling rate (Hz)
 PAPER_RATES: dict[str, dict[tuple[int, int], float]] = {
@@ -53,7 +54,7 @@ JSON_KEYS = (
 )
 
 
-class SweepError(ValueError):
+class SweepError(ConfigurationError):
     """A bad --sizes, --transport, ... value; the message says what is wanted."""
 
 

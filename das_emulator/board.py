@@ -38,8 +38,8 @@ from das_emulator.hardware.quadrature import DECODER_CHANNELS, QuadratureDecoder
 from das_emulator.plant.mechanism import Plant
 from das_emulator.plant.operator import DEFAULT_OPERATOR, Operator, make_operator
 from das_emulator.plant.params import PlantParams, load_plant_params
-from host.devices.base import DeviceModel
-from host.devices.registry import DEFAULT_DEVICE, load_device
+from devices.base import DeviceModel
+from devices.registry import DEFAULT_DEVICE, load_device
 
 #: motor channels of the box (DAC channels, amplifiers, decoders)
 BOARD_CHANNELS = DECODER_CHANNELS

@@ -18,9 +18,9 @@ import sys
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S, BoxFirmware, FirmwareConfig
 from das_emulator.profiles import PROFILES
 from das_emulator.servers import BoxEmulator, clock
-from host.aio import loop_name, run
-from host.devices import DEFAULT_DEVICE, DeviceError, available_devices
-from protocol.options import add_packet_size_arguments
+from devices import DEFAULT_DEVICE, DeviceError, available_devices
+from runtime.aio import loop_name, run
+from runtime.options import add_packet_size_arguments
 
 OPERATORS_HELP = (
     "idle (no hand), hold (holds the handle still), wall-push (default: from the moment a "

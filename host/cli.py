@@ -12,6 +12,8 @@ import argparse
 import importlib
 import sys
 
+from protocol.errors import ConfigurationError, HapticError
+
 #: command -> module implementing it
 COMMANDS: dict[str, str] = {
     "kinematics": "host.commands.kinematics",
@@ -22,7 +24,7 @@ COMMANDS: dict[str, str] = {
 }
 
 
-class CliError(Exception):
+class CliError(ConfigurationError):
     """A problem with the user's request; the message says what to change."""
 
 
@@ -46,17 +48,14 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from host.devices.base import DeviceError
-    from protocol.errors import HapticError
-
     parser, modules = build_parser()
     args = parser.parse_args(argv)
     try:
         return modules[args.command].run(args) or 0
-    except (CliError, DeviceError, ValueError) as exc:  # the request cannot be carried out
+    except ConfigurationError as exc:  # the request cannot be carried out as given
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except (HapticError, OSError) as exc:  # the box or the link failed
+    except HapticError as exc:  # the box or the link failed
         print(f"error: {exc}", file=sys.stderr)
         return 1
     except KeyboardInterrupt:

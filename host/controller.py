@@ -18,7 +18,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Sequence
 
-from host.devices.base import CountUnwrapper, DeviceError, DeviceModel
+from devices.base import CountUnwrapper, DeviceError, DeviceModel
 
 NAN = float("nan")
 ZERO_VOLTS = (0.0, 0.0, 0.0, 0.0)

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 
 from host.telemetry import RECORD_COLUMNS, RECORD_UNITS
-from protocol.errors import HapticError
+from protocol.errors import ConfigurationError
 
 #: rows per in-memory chunk (about 32 KiB of pointers per chunk)
 CHUNK_ROWS = 4096
@@ -48,7 +48,7 @@ _METADATA_RE = re.compile(r"#\s*([A-Za-z_][A-Za-z0-9_.-]*)\s*:\s?(.*)\Z")
 _RESERVED_KEYS = ("format", "units")
 
 
-class RecordingError(HapticError, ValueError):
+class RecordingError(ConfigurationError):
     """A recording cannot be written or read; the message names the file and the reason."""
 
 

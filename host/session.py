@@ -14,18 +14,18 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from devices import load_device
 from host.busypoll import BusyPollLink
 from host.controller import Controller
-from host.devices import load_device
 from host.link import DEFAULT_MAX_CONSECUTIVE_LOSSES, DEFAULT_RESEND_TIMEOUT_S, LockStepCore
 from host.management_client import ManagementClient
-from host.realtime import quiet_gc
 from host.telemetry import LoopSnapshot
 from host.transport import DataLink, open_data_link
 from protocol.codes import ErrorCode, FaultCode
 from protocol.errors import HapticError, LinkLostError, RemoteError
 from protocol.layouts import CONTROL_BASE_SIZE, SAMPLE_BASE_SIZE, control_layout, sample_layout
 from protocol.management import MODE_LOCKSTEP
+from runtime.realtime import quiet_gc
 
 #: how the lock-step core is driven: an asyncio event loop, or a spinning thread
 DRIVERS = ("asyncio", "busy-poll")

@@ -5,6 +5,9 @@
 - ``RemoteProtocolError``: the peer sent something malformed (wrong size, bad msgpack, an
   unknown message type, an incompatible version).
 - ``RemoteError``: the peer understood the request and refused it; carries the peer's code.
+- ``ConfigurationError``: a request that cannot be carried out as given (an unknown device, a
+  bad parameter file, an argument out of range); also a ``ValueError``. The command lines
+  exit 2 for it, and 1 for every other ``HapticError`` (the box or the link failed).
 - ``HapticTimeoutError``: something did not answer in time; also a ``TimeoutError``.
   ``LinkLostError``: too many consecutive losses on the real-time link.
 
@@ -29,6 +32,12 @@ class HapticError(Exception):
     @property
     def message(self) -> str:
         return str(self.args[0]) if self.args else ""
+
+
+class ConfigurationError(HapticError, ValueError):
+    """A request that cannot be carried out as given: the message says what to change."""
+
+    code = ErrorCode.BAD_VALUE
 
 
 class ProtocolError(HapticError):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import pytest
 
-from host.devices import available_devices, load_device
+from devices import available_devices, load_device
 
 pytestmark = pytest.mark.integration
 

@@ -13,10 +13,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from das_emulator.process import EmulatorProcess
-from host.devices import load_device
+from devices import load_device
 from host.recorder import read_recording
 from host.rendering.scene import load_scene
+from host.testing import EmulatorProcess
 
 pytestmark = pytest.mark.integration
 

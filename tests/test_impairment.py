@@ -11,7 +11,7 @@ import threading
 
 import pytest
 
-from das_emulator.process import EmulatorProcess
+from host.testing import EmulatorProcess
 from tests.impairment import UdpImpairmentRelay
 
 pytestmark = pytest.mark.integration

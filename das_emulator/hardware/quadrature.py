@@ -7,7 +7,7 @@ button on the board clears all four registers; the emulated box also clears them
 management request. The registers wrap silently (``protocol.counts.wrap_int16``); extending
 them is the host's job.
 
-Counts <-> shaft angle has one source of truth, ``host.devices.base.EncoderSpec`` (counts per
+Counts <-> shaft angle has one source of truth, ``devices.base.EncoderSpec`` (counts per
 motor turn, transmission, direction): the decoder reads ``EncoderSpec.to_counts`` of the joint
 coordinate, so the host's ``to_joint`` inverts it exactly. A channel without an encoder (a
 device with fewer than four joints) reads zero.
@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from host.devices.base import EncoderSpec
+from devices.base import EncoderSpec
 from protocol.counts import wrap_int16
 
 #: HEDL 5540: lines (cycles of channel A) per shaft turn

@@ -40,7 +40,7 @@ from operator import mul, sub
 
 from das_emulator.plant.operator import IdleOperator, Operator
 from das_emulator.plant.params import PlantParams
-from host.devices.base import DeviceError, DeviceModel
+from devices.base import DeviceError, DeviceModel
 
 #: tolerance when counting whole sub-steps in an interval (fraction of a step)
 _STEP_EPSILON = 1.0e-9

@@ -36,6 +36,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from das_emulator.plant.params import WallPushProfile
+from protocol.errors import ConfigurationError
 
 DEFAULT_OPERATOR = "wall-push"
 OPERATOR_NAMES = ("idle", "hold", "wall-push", "replay:FILE")
@@ -44,7 +45,7 @@ REPLAY_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "gripper_v")
 REPLAY_REQUIRED = ("t", "tip_x", "tip_y")
 
 
-class OperatorSpecError(ValueError):
+class OperatorSpecError(ConfigurationError):
     """An operator name or replay file that cannot be used."""
 
 

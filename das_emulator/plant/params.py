@@ -1,26 +1,25 @@
-"""Physical parameters of the emulated mechanism and hand, read from TOML (architecture.md,
-"Device models": parameters live in data).
+"""Physical parameters of the emulated mechanism and hand: the ``[plant]`` section of the
+device's one parameter file (``devices/params/NAME.toml``), read and checked here. A device
+file without one (a user's own device) gets the defaults below, which are plausible for a
+desktop haptic device and ASSUMED. The tables, each optional:
 
-Each device family ships ``das_emulator/plant/params/FAMILY.toml``; a device is looked up by its
-own name, then by its family (the model class's ``name``), then ``default.toml``. The tables:
-
-- ``[integration]``: ``step_s`` (the fixed sub-step), ``kinematics_period_s`` (how often the
-  tip and its Jacobian are recomputed; in between the tip is linearised), ``max_catch_up_s``
-  (the longest gap one ``advance`` simulates);
-- ``[stops]``: the joint-limit spring-damper, as the natural frequency ``frequency_hz`` of each
-  joint's inertia on the stop spring and a ``damping_ratio`` (stiffness and damping per joint
-  follow from the inertia, so the stop is equally stiff and stable on every joint);
-- ``[hand]``: the operator's hand, a spring-damper to its target, ``stiffness`` (N/m per task
-  axis; N*m/rad for an orientation axis) and ``damping`` (N*s/m; N*m*s/rad), each a number or
-  a list, and ``max_force_n``, the most the hand pushes;
-- ``[wall_push]``: the seed's wall experiment (section 4.3): ``axis`` (task axis index),
-  ``wall_m`` (absolute wall coordinate) or ``wall_offset_m`` (from the start tip),
-  ``overshoot_m`` past the wall, and the phase durations ``dwell_s``, ``approach_s``, ``hold_s``,
-  ``return_s``;
-- ``[[joints]]``, one per joint, or ``[revolute]`` and ``[prismatic]`` defaults: ``inertia``
-  (kg*m^2 or kg), ``viscous`` (N*m*s/rad or N*s/m), ``coulomb`` (N*m or N) and
-  ``coulomb_velocity`` (rad/s or m/s, the tanh smoothing of Coulomb friction near rest), all
-  on the joint side of any transmission (reflected rotor inertia included).
+- ``[plant.integration]``: ``step_s`` (the fixed sub-step), ``kinematics_period_s`` (how often
+  the tip and its Jacobian are recomputed; in between the tip is linearised),
+  ``max_catch_up_s`` (the longest gap one ``advance`` simulates);
+- ``[plant.stops]``: the joint-limit spring-damper, as the natural frequency ``frequency_hz``
+  of each joint's inertia on the stop spring and a ``damping_ratio`` (stiffness and damping per
+  joint follow from the inertia, so the stop is equally stiff and stable on every joint);
+- ``[plant.hand]``: the operator's hand, a spring-damper to its target, ``stiffness`` (N/m per
+  task axis; N*m/rad for an orientation axis) and ``damping`` (N*s/m; N*m*s/rad), each a number
+  or a list, and ``max_force_n``, the most the hand pushes;
+- ``[plant.wall_push]``: the wall experiment of the SPBS paper (section 4.3): ``axis`` (task
+  axis index), ``wall_m`` (absolute wall coordinate) or ``wall_offset_m`` (from the start
+  tip), ``overshoot_m`` past the wall, and the phase durations ``dwell_s``, ``approach_s``,
+  ``hold_s``, ``return_s``;
+- ``[[plant.joints]]``, one per joint, or ``[plant.revolute]`` and ``[plant.prismatic]``
+  defaults: ``inertia`` (kg*m^2 or kg), ``viscous`` (N*m*s/rad or N*s/m), ``coulomb`` (N*m or
+  N) and ``coulomb_velocity`` (rad/s or m/s, the tanh smoothing of Coulomb friction near
+  rest), all on the joint side of any transmission (reflected rotor inertia included).
 """
 
 from __future__ import annotations
@@ -31,14 +30,20 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from protocol.errors import ConfigurationError
+
 if TYPE_CHECKING:
-    from host.devices.base import DeviceModel
+    from devices.base import DeviceModel
 
-PARAMS_DIR = Path(__file__).with_name("params")
-DEFAULT_PARAMS_FILE = PARAMS_DIR / "default.toml"
+#: joint dynamics of a device file without ``[plant.revolute]`` / ``[plant.prismatic]`` or
+#: ``[[plant.joints]]``: ASSUMED, a desktop haptic device's order of magnitude
+DEFAULT_JOINT_DYNAMICS: dict[str, dict[str, float]] = {
+    "revolute": {"inertia": 1.0e-3, "viscous": 1.0e-3, "coulomb": 2.0e-3},  # kg*m^2, N*m*s, N*m
+    "prismatic": {"inertia": 0.3, "viscous": 0.5, "coulomb": 0.2},  # kg, N*s/m, N
+}
 
 
-class PlantParamsError(ValueError):
+class PlantParamsError(ConfigurationError):
     """A plant parameter file is missing, not TOML, or has a bad value."""
 
 
@@ -131,19 +136,16 @@ class PlantParams:
     source: str = "<built in code>"
 
 
-def find_params_file(device: DeviceModel) -> Path:
-    """The plant parameter file for a device: by name, then by family, then the default."""
-    for key in (getattr(device, "name", ""), type(device).name):
-        if key:
-            path = PARAMS_DIR / f"{key}.toml"
-            if path.is_file():
-                return path
-    return DEFAULT_PARAMS_FILE
-
-
 def load_plant_params(device: DeviceModel, path: str | Path | None = None) -> PlantParams:
-    """Read and check the plant parameters for ``device`` (from ``path`` if given)."""
-    file = Path(path) if path is not None else find_params_file(device)
+    """The plant parameters for ``device``: the ``[plant]`` section of its own parameter file,
+    or of the TOML file ``path`` when given (a file without a ``[plant]`` table is read as
+    the section itself)."""
+    if path is None:
+        data = device.params.get("plant", {})
+        if not isinstance(data, dict):
+            raise PlantParamsError(f"{device.source}: [plant] must be a table")
+        return plant_params_from_dict(data, device, f"{device.source} [plant]")
+    file = Path(path)
     source = str(file)
     try:
         with file.open("rb") as f:
@@ -152,6 +154,8 @@ def load_plant_params(device: DeviceModel, path: str | Path | None = None) -> Pl
         raise PlantParamsError(f"plant parameter file {source!r} does not exist") from None
     except tomllib.TOMLDecodeError as exc:
         raise PlantParamsError(f"{source}: not valid TOML: {exc}") from None
+    if isinstance(data.get("plant"), dict):
+        data, source = data["plant"], f"{source} [plant]"
     return plant_params_from_dict(data, device, source)
 
 
@@ -201,7 +205,7 @@ def plant_params_from_dict(
         joints = tuple(_joint(source, f"joints[{i}]", row) for i, row in enumerate(rows))
     else:
         joints = tuple(
-            _joint(source, kind, _table(data, kind, source))
+            _joint(source, kind, {**DEFAULT_JOINT_DYNAMICS[kind], **_table(data, kind, source)})
             for kind in (
                 "prismatic" if enc.metres_per_turn is not None else "revolute"
                 for enc in device.encoders

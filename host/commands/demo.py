@@ -7,9 +7,9 @@ from __future__ import annotations
 import argparse
 import sys
 
-from das_emulator.process import EmulatorProcess, EmulatorStartError
 from host.cli import CliError
 from host.commands.run import add_run_arguments, options_from_args, run_session
+from host.testing import EmulatorProcess, EmulatorStartError
 
 HELP = "run the host against an emulated SPBS box pushing into the virtual wall"
 

@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from devices import DeviceModel, load_device
 from host.cli import CliError
-from host.devices import DeviceModel, load_device
 
 HELP = "forward kinematics, Jacobian and joint torques of a device at one configuration"
 

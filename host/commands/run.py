@@ -11,13 +11,13 @@ import math
 import sys
 from pathlib import Path
 
-from host.aio import run as run_async
+from devices import DEFAULT_DEVICE, available_devices
 from host.cli import CliError
 from host.commands.common import add_das_arguments, parse_das
-from host.devices import DEFAULT_DEVICE, available_devices
 from host.session import DRIVERS, HostSession, RunOptions, RunResult
 from protocol.errors import HapticError, LinkLostError
-from protocol.options import add_packet_size_arguments
+from runtime.aio import run as run_async
+from runtime.options import add_packet_size_arguments
 
 HELP = "run the haptic loop against a box (real or emulated)"
 

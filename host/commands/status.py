@@ -9,10 +9,10 @@ import json
 from rich.console import Console
 from rich.table import Table
 
-from host.aio import run as run_async
 from host.commands.common import add_das_arguments, parse_das
 from host.management_client import ManagementClient
 from protocol.codes import FaultCode
+from runtime.aio import run as run_async
 
 HELP = "show a box's status (fault, currents, counters)"
 

@@ -28,8 +28,8 @@ from host.rendering.stability import (
     DEFAULT_DEVICE_DAMPING_NS_PER_M,
     StabilityFinding,
     check_stability,
-    saturate,
 )
+from host.rendering.vec import saturate
 
 __all__ = [
     "DEFAULT_DEVICE_DAMPING_NS_PER_M",

@@ -6,8 +6,10 @@ type and name) and the bad key, so a user can go straight to the line to mend.
 
 from __future__ import annotations
 
+from protocol.errors import ConfigurationError
 
-class SceneError(ValueError):
+
+class SceneError(ConfigurationError):
     """A scene file or an effect's parameters are unusable (or too stiff for the loop rate)."""
 
 

@@ -19,7 +19,7 @@ Per cycle: ``f = (c1, c2) - c3 v + |d . v| d / |d|`` at the pixel under the tool
 grid the force is zero (free space).
 
 Axes: the seed's tensor is 300 x 600 x 6 for the 300 x 600 mm box round the planar robot's
-half-disc workspace (x from 0 to 0.3 m, y from -0.3 to 0.3 m in ``host/devices/planar3``'s
+half-disc workspace (x from 0 to 0.3 m, y from -0.3 to 0.3 m in ``devices/planar3``'s
 frame), so axis 0 runs along x and axis 1 along y: the array has shape (NX, NY, 6) and pixel
 (i, j) covers x in [x0 + i p, x0 + (i + 1) p), y in [y0 + j p, y0 + (j + 1) p).
 

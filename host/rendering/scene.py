@@ -53,7 +53,7 @@ from host.rendering.friction import DryFriction, DryFrictionParams
 from host.rendering.params import Vector, build
 from host.rendering.pixel_grid import PixelGrid, PixelGridParams
 from host.rendering.rough import RoughWall, RoughWallParams
-from host.rendering.stability import saturate
+from host.rendering.vec import saturate
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = "wall"

@@ -27,7 +27,7 @@ smaller ``device_damping`` (the bare mechanism's) for a conservative check.
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable
 from dataclasses import dataclass
 from typing import TYPE_CHECKING, Literal
 
@@ -192,18 +192,3 @@ def check_stability(
             f"scene {scene.name!r} refused at {rate_hz:.4g} Hz: " + "; ".join(map(str, findings))
         )
     return findings
-
-
-def saturate(force: Sequence[float], max_norm: float) -> tuple[float, ...]:
-    """``force`` scaled by one factor so that its norm is at most ``max_norm`` (N): its
-    direction is kept. A force with a NaN or infinite component becomes zero.
-    ``max_norm`` may be inf (no limit); it must be > 0."""
-    if not max_norm > 0.0:
-        raise ValueError(f"max_norm must be > 0 N, got {max_norm!r}")
-    size = math.hypot(*force)
-    if not size < math.inf:  # NaN or inf somewhere
-        return (0.0,) * len(force)
-    if size <= max_norm:
-        return tuple(force)
-    scale = max_norm / size
-    return tuple(c * scale for c in force)

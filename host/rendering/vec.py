@@ -34,3 +34,18 @@ def tangent_basis(n: Sequence[float]) -> tuple[Vector, ...]:
     t1 = unit((e[0] - d * nx, e[1] - d * ny, e[2] - d * nz))
     t2 = (ny * t1[2] - nz * t1[1], nz * t1[0] - nx * t1[2], nx * t1[1] - ny * t1[0])
     return (t1, t2)
+
+
+def saturate(force: Sequence[float], max_norm: float) -> tuple[float, ...]:
+    """``force`` scaled by one factor so that its norm is at most ``max_norm`` (N): its
+    direction is kept. A force with a NaN or infinite component becomes zero.
+    ``max_norm`` may be inf (no limit); it must be > 0."""
+    if not max_norm > 0.0:
+        raise ValueError(f"max_norm must be > 0 N, got {max_norm!r}")
+    size = math.hypot(*force)
+    if not size < math.inf:  # NaN or inf somewhere
+        return (0.0,) * len(force)
+    if size <= max_norm:
+        return tuple(force)
+    scale = max_norm / size
+    return tuple(c * scale for c in force)

@@ -13,14 +13,14 @@ import math
 import numpy as np
 import pytest
 
-from host.devices import (
+from devices import (
     DeviceError,
     DeviceModel,
     UnknownDeviceError,
     available_devices,
     load_device,
 )
-from host.devices.registry import PARAMS_DIR
+from devices.registry import PARAMS_DIR
 
 DEVICES = available_devices()
 CONFIGURATIONS = 6

@@ -12,10 +12,10 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from host.devices.base import DeviceError, JointLimitError, NoValidSolutionError
-from host.devices.hiphad import Hiphad
-from host.devices.homing import HOMING_TRANSITIONS, HomingError, HomingEvent, HomingPhase
-from host.devices.registry import load_device
+from devices.base import DeviceError, JointLimitError, NoValidSolutionError
+from devices.hiphad import Hiphad
+from devices.homing import HOMING_TRANSITIONS, HomingError, HomingEvent, HomingPhase
+from devices.registry import load_device
 
 LIMIT = math.radians(68.0)
 

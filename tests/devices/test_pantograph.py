@@ -7,8 +7,8 @@ import math
 import numpy as np
 import pytest
 
-from host.devices.base import NoValidSolutionError
-from host.devices.pantograph import (
+from devices.base import NoValidSolutionError
+from devices.pantograph import (
     EdgeMeasurements,
     FiveBarLinks,
     Pantograph,
@@ -18,7 +18,7 @@ from host.devices.pantograph import (
     norm2_2x2,
     rough_offsets,
 )
-from host.devices.registry import load_device
+from devices.registry import load_device
 
 #: the paper's P_iso ~ (-12.5, 101.2) mm (section III-D, Fig. 5)
 PAPER_ISO_TIP_M = (-12.5e-3, 101.2e-3)

@@ -8,9 +8,9 @@ import math
 import numpy as np
 import pytest
 
-from host.devices.base import DeviceError, NoValidSolutionError
-from host.devices.planar3 import DlsSettings, Planar3R
-from host.devices.registry import load_device
+from devices.base import DeviceError, NoValidSolutionError
+from devices.planar3 import DlsSettings, Planar3R
+from devices.registry import load_device
 
 DEG = math.pi / 180.0
 

@@ -11,8 +11,8 @@ import math
 import numpy as np
 import pytest
 
-from host.devices import DeviceError, NoValidSolutionError, load_device
-from host.devices.spbs import (
+from devices import DeviceError, NoValidSolutionError, load_device
+from devices.spbs import (
     SPBS,
     euler_rate_matrix,
     fixed_angles_from_rotation,
@@ -331,7 +331,7 @@ def test_ik_refuses_unreachable_targets(spbs):
 
 
 def test_bad_parameters_are_device_errors():
-    from host.devices.registry import read_params
+    from devices.registry import read_params
 
     params = read_params("spbs")
     with pytest.raises(DeviceError, match="handle_length_m"):

@@ -9,10 +9,10 @@ import numpy as np
 import pytest
 from scipy.linalg import null_space
 
-from host.devices.base import NoValidSolutionError
-from host.devices.pantograph import FiveBarLinks
-from host.devices.registry import load_device
-from host.devices.twin_pantograph import (
+from devices.base import NoValidSolutionError
+from devices.pantograph import FiveBarLinks
+from devices.registry import load_device
+from devices.twin_pantograph import (
     FiveBarDynamics,
     NicosiaObserver,
     ObserverGains,

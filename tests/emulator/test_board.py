@@ -12,8 +12,8 @@ from hypothesis import strategies as st
 from das_emulator.board import Board, BoardConfig
 from das_emulator.hardware.adc import AdcConfig
 from das_emulator.hardware.amplifier import AMC_25A8
-from host.devices.base import CountUnwrapper
-from host.devices.registry import load_device
+from devices.base import CountUnwrapper
+from devices.registry import load_device
 from tests.emulator.test_plant import FakeArm
 
 LSB_V = 5.0 / 4096

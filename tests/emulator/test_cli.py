@@ -11,7 +11,7 @@ import sys
 
 import pytest
 
-from das_emulator.process import EmulatorProcess
+from host.testing import EmulatorProcess
 from protocol.layouts import CONTROL_LAYOUTS, MotorCommand
 
 pytestmark = pytest.mark.integration

@@ -11,6 +11,7 @@ from hypothesis import strategies as st
 from das_emulator.board import Board
 from das_emulator.firmware import BoxFirmware, FirmwareConfig, Session
 from das_emulator.profiles import PROFILES, TABLE3_UDP_LINUX_HZ, ReplyPacer
+from host.testing import FakeBoard
 from protocol.codes import ErrorCode, FaultCode, SampleStatus
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 from protocol.management import (
@@ -29,7 +30,6 @@ from protocol.management import (
     Status,
     Stop,
 )
-from tests.emulator.fakes import FakeBoard
 
 HOST = ("127.0.0.1", 40000)
 OTHER = ("127.0.0.1", 40001)

@@ -18,7 +18,7 @@ from das_emulator.hardware.quadrature import (
     QuadratureDecoders,
     hedl_5540,
 )
-from host.devices.base import CountUnwrapper, EncoderSpec
+from devices.base import CountUnwrapper, EncoderSpec
 from protocol.counts import INT16_MAX, INT16_MIN
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)

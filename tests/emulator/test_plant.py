@@ -20,15 +20,14 @@ from das_emulator.plant.operator import (
     make_operator,
 )
 from das_emulator.plant.params import (
-    PARAMS_DIR,
+    DEFAULT_JOINT_DYNAMICS,
     PlantParamsError,
     WallPushProfile,
-    find_params_file,
     load_plant_params,
     plant_params_from_dict,
 )
-from host.devices.base import ActuatorSpec, DeviceModel, EncoderSpec, ForwardSolution
-from host.devices.registry import FAMILIES, load_device
+from devices.base import ActuatorSpec, DeviceModel, EncoderSpec, ForwardSolution
+from devices.registry import FAMILIES, load_device
 
 # ---- a tiny device: a planar two-link arm -----------------------------------------------------
 
@@ -214,8 +213,9 @@ def test_spbs_wall_push_reaches_the_wall_at_20_mm_with_no_motor_torque():
 @pytest.mark.parametrize("family", sorted(FAMILIES))
 def test_every_device_family_has_plant_parameters_and_pushes_toward_its_wall(family):
     device = load_device(family)
-    assert find_params_file(device) == PARAMS_DIR / f"{family}.toml"
+    assert "plant" in device.params  # the one parameter file carries the plant section
     params = load_plant_params(device)
+    assert params.source.endswith(f"{family}.toml [plant]")
     op = WallPushOperator(params.wall_push)
     plant = Plant(device, params, op, start_s=0.0)
     axis = params.wall_push.axis
@@ -390,8 +390,8 @@ def test_plant_parameter_errors_name_the_file(tmp_path):
 
 def test_an_unknown_device_gets_the_default_parameters():
     device = FakeArm()
-    assert find_params_file(device) == PARAMS_DIR / "default.toml"
     params = load_plant_params(device)
     assert len(params.joints) == 2
+    assert params.joints[0].inertia == DEFAULT_JOINT_DYNAMICS["revolute"]["inertia"]
     assert params.wall_push.axis == 1  # planar: the second axis
     assert params.hand.stiffness == (300.0, 300.0)

@@ -6,11 +6,11 @@ import math
 
 import pytest
 
+from devices.base import DeviceError
 from host.controller import Controller, limit_torques
-from host.devices.base import DeviceError
 from host.telemetry import RECORD_COLUMNS
+from host.testing.fakes import ACT, CartesianDevice, WallScene
 from protocol.counts import wrap_int16
-from tests.host.fakes import ACT, CartesianDevice, WallScene
 
 COUNTS_PER_RAD = 1000 / (2 * math.pi)
 

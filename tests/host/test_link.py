@@ -7,10 +7,10 @@ import pytest
 
 from host.controller import Controller
 from host.link import LockStepCore
+from host.testing import CartesianDevice, WallScene
 from protocol.codes import ControlFlags
 from protocol.errors import LinkLostError
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, EncoderSample
-from tests.host.fakes import CartesianDevice, WallScene
 
 
 def make(rx=10, tx=24, **kw):

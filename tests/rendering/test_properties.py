@@ -19,7 +19,7 @@ from host.rendering.contacts import (
 )
 from host.rendering.friction import ContactFriction, DryFriction, DryFrictionParams
 from host.rendering.scene import Scene, available_scenes, load_scene
-from host.rendering.stability import saturate
+from host.rendering.vec import saturate
 
 coord = st.floats(min_value=-0.5, max_value=0.5, allow_nan=False, allow_infinity=False)
 speed = st.floats(min_value=-20.0, max_value=20.0, allow_nan=False, allow_infinity=False)

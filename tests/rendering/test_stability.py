@@ -15,8 +15,8 @@ from host.rendering.stability import (
     check_stability,
     max_stiffness_n_per_m,
     min_rate_hz,
-    saturate,
 )
+from host.rendering.vec import saturate
 
 
 def wall_scene(k: float, b: float = 0.5, pc: bool = False) -> Scene:

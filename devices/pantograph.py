@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from scipy.optimize import least_squares, minimize
 
-from host.devices.base import (
+from devices.base import (
     ActuatorSpec,
     DeviceError,
     DeviceModel,
@@ -41,7 +41,7 @@ from host.devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from host.devices.params_common import parse_joints
+from devices.params_common import parse_joints
 
 Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 

@@ -20,11 +20,12 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from protocol.counts import unwrap_int16
+from protocol.errors import ConfigurationError
 
 TWO_PI = 2.0 * math.pi
 
 
-class DeviceError(ValueError):
+class DeviceError(ConfigurationError):
     """A device model was asked for something it cannot do (bad input, out of range)."""
 
 
@@ -175,6 +176,10 @@ class DeviceModel(ABC):
     #: condition number above which a force is faded out, and above which it is refused
     condition_fade_start: float = 50.0
     condition_limit: float = 500.0
+    #: the parameter table the model was built from (its TOML file, ``plant`` section
+    #: included), and where it came from; set by ``devices.load_device``
+    params: dict = {}  # noqa: RUF012 - replaced per instance, never mutated
+    source: str = "<built in code>"
 
     def __init__(
         self,

@@ -1,5 +1,10 @@
-"""Start the emulator as a subprocess and find out where it listens: used by
-``python -m host demo``, the benchmarks and the integration tests (one way to do it)."""
+"""Start an emulated box (``python -m das_emulator``) as a subprocess on free ports and find out
+where it listens: used by ``python -m host demo``, the benchmarks, the project's integration
+tests and a user's own tests (one way to do it). It runs the emulator as a program, so the host
+never imports the emulator's code.
+
+The child gets a session of its own: a Ctrl-C typed in the terminal reaches only the host,
+which then stops its loop cleanly and stops the emulator itself."""
 
 from __future__ import annotations
 
@@ -12,10 +17,12 @@ import threading
 import time
 from dataclasses import dataclass, field
 
+from protocol.errors import HapticError
+
 _LISTEN = re.compile(r"data udp\+tcp (\S+):(\d+), management tcp \S+:(\d+)")
 
 
-class EmulatorStartError(RuntimeError):
+class EmulatorStartError(HapticError):
     """The emulator subprocess exited or said nothing before the timeout."""
 
 
@@ -39,7 +46,13 @@ class EmulatorProcess:
         cmd = [sys.executable, "-m", "das_emulator", "--port", "0", "--mgmt-port", "0", *self.args]
         env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+            cmd,
+            stdout=subprocess.PIPE,
+            stderr=subprocess.STDOUT,
+            stdin=subprocess.DEVNULL,
+            text=True,
+            env=env,
+            start_new_session=True,  # the terminal's SIGINT is the host's to handle
         )
         deadline = time.monotonic() + self.start_timeout_s
         assert self.proc.stdout is not None

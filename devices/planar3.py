@@ -35,7 +35,7 @@ from typing import Any
 
 import numpy as np
 
-from host.devices.base import (
+from devices.base import (
     ActuatorSpec,
     DeviceError,
     DeviceModel,
@@ -43,7 +43,7 @@ from host.devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from host.devices.params_common import parse_joints
+from devices.params_common import parse_joints
 
 #: Table II's coefficients are per degree per second and in milliamps
 _MA = 1e-3

@@ -1,6 +1,6 @@
 """Device models for every device of the seed papers, behind one interface (``base``)."""
 
-from host.devices.base import (
+from devices.base import (
     ActuatorSpec,
     CountUnwrapper,
     DeviceError,
@@ -12,7 +12,7 @@ from host.devices.base import (
     SingularityError,
     UnknownDeviceError,
 )
-from host.devices.registry import DEFAULT_DEVICE, available_devices, load_device, read_params
+from devices.registry import DEFAULT_DEVICE, available_devices, load_device, read_params
 
 __all__ = [
     "DEFAULT_DEVICE",

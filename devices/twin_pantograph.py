@@ -1,7 +1,7 @@
 """Twin planar pantograph: the 3-DOF (x, y, rotation) redundant haptic device of seed 002.
 
 Two five-bar pantographs (each the linkage of seed 001, eqs (1)-(22), reused from
-``host.devices.pantograph``) drive the two ends of a connecting bar; the handle is pinned at
+``devices.pantograph``) drive the two ends of a connecting bar; the handle is pinned at
 the middle of the bar. Four actuators, three task coordinates X_c = (x_c, y_c, alpha) in
 (m, m, rad): the handle point and the bar's angle. The paper's figures with the link lengths
 are not in the text, so the layout (the shipped parameter file) is a documented choice: the
@@ -38,7 +38,7 @@ from typing import Any
 import numpy as np
 from scipy.linalg import null_space
 
-from host.devices.base import (
+from devices.base import (
     ActuatorSpec,
     DeviceError,
     DeviceModel,
@@ -46,8 +46,8 @@ from host.devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from host.devices.pantograph import FiveBarLinks, Matrix2, WorkspaceRectangle, condition_2x2
-from host.devices.params_common import parse_joints
+from devices.pantograph import FiveBarLinks, Matrix2, WorkspaceRectangle, condition_2x2
+from devices.params_common import parse_joints
 
 #: step of the central difference that gives dJ/dt along the joint velocity (rad)
 JDOT_STEP_RAD = 1e-6

@@ -12,7 +12,7 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from host.devices.base import ActuatorSpec, EncoderSpec
+from devices.base import ActuatorSpec, EncoderSpec
 
 
 def parse_joints(params: dict[str, Any]):

@@ -14,7 +14,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from host.devices.base import DeviceError
+from devices.base import DeviceError
 
 
 class HomingError(DeviceError):

@@ -34,7 +34,7 @@ constructor checks this over the whole joint range, so a geometry file that viol
 refused instead of giving wrong passive angles.
 
 The homing procedure of section 4 (drive to both mechanical limits, compute the middle, go
-there with a PID) is ``host.devices.homing``; ``Hiphad.homing()`` builds one.
+there with a PID) is ``devices.homing``; ``Hiphad.homing()`` builds one.
 
 Units SI: m, rad, kg, N, N*m, s.
 """
@@ -49,7 +49,7 @@ from typing import Any
 
 import numpy as np
 
-from host.devices.base import (
+from devices.base import (
     ActuatorSpec,
     DeviceError,
     DeviceModel,
@@ -58,8 +58,8 @@ from host.devices.base import (
     JointLimitError,
     NoValidSolutionError,
 )
-from host.devices.homing import Homing, HomingConfig, HomingResult
-from host.devices.params_common import parse_joints
+from devices.homing import Homing, HomingConfig, HomingResult
+from devices.params_common import parse_joints
 
 #: standard gravity, m/s^2; the default gravity vector is (0, 0, -STANDARD_GRAVITY) (-u_3)
 STANDARD_GRAVITY = 9.80665

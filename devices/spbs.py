@@ -61,7 +61,7 @@ from typing import Any
 
 import numpy as np
 
-from host.devices.base import (
+from devices.base import (
     ActuatorSpec,
     DeviceError,
     DeviceModel,
@@ -70,7 +70,7 @@ from host.devices.base import (
     NoValidSolutionError,
     SingularityError,
 )
-from host.devices.params_common import parse_joints
+from devices.params_common import parse_joints
 
 # ---- geometry of the family (section 2.1) -------------------------------------------------
 

@@ -1,6 +1,6 @@
 """Finding device models by name or parameter file.
 
-Each shipped device has a TOML file in ``host/devices/params/NAME.toml`` whose ``family`` key
+Each shipped device has a TOML file in ``devices/params/NAME.toml`` whose ``family`` key
 names the module that implements it (``FAMILIES`` below). A user adds a device of a known
 family by writing a TOML file and passing its path wherever a device name is accepted.
 """
@@ -12,17 +12,17 @@ import tomllib
 from pathlib import Path
 from typing import Any
 
-from host.devices.base import DeviceError, DeviceModel, UnknownDeviceError
+from devices.base import DeviceError, DeviceModel, UnknownDeviceError
 
 PARAMS_DIR = Path(__file__).with_name("params")
 
 #: family name -> "module:ClassName"; the class has ``from_params(params: dict)``.
 FAMILIES: dict[str, str] = {
-    "spbs": "host.devices.spbs:SPBS",
-    "pantograph": "host.devices.pantograph:Pantograph",
-    "twin_pantograph": "host.devices.twin_pantograph:TwinPantograph",
-    "hiphad": "host.devices.hiphad:Hiphad",
-    "planar3": "host.devices.planar3:Planar3R",
+    "spbs": "devices.spbs:SPBS",
+    "pantograph": "devices.pantograph:Pantograph",
+    "twin_pantograph": "devices.twin_pantograph:TwinPantograph",
+    "hiphad": "devices.hiphad:Hiphad",
+    "planar3": "devices.planar3:Planar3R",
 }
 
 DEFAULT_DEVICE = "spbs"
@@ -33,8 +33,8 @@ def available_devices() -> list[str]:
     return sorted(p.stem for p in PARAMS_DIR.glob("*.toml"))
 
 
-def read_params(name_or_path: str | Path) -> dict[str, Any]:
-    """The parameter table of a shipped device name, or of a TOML file path."""
+def params_path(name_or_path: str | Path) -> Path:
+    """The parameter file of a shipped device name, or the given TOML file path."""
     path = Path(name_or_path)
     if path.suffix != ".toml":
         path = PARAMS_DIR / f"{name_or_path}.toml"
@@ -45,6 +45,12 @@ def read_params(name_or_path: str | Path) -> dict[str, Any]:
             )
     elif not path.is_file():
         raise UnknownDeviceError(f"device parameter file {str(path)!r} does not exist")
+    return path
+
+
+def read_params(name_or_path: str | Path) -> dict[str, Any]:
+    """The parameter table of a shipped device name, or of a TOML file path."""
+    path = params_path(name_or_path)
     try:
         with path.open("rb") as f:
             params = tomllib.load(f)
@@ -66,6 +72,9 @@ def load_device(name_or_path: str | Path = DEFAULT_DEVICE) -> DeviceModel:
     module_name, class_name = FAMILIES[family].split(":")
     cls = getattr(importlib.import_module(module_name), class_name)
     try:
-        return cls.from_params(params)
+        model = cls.from_params(params)
     except (KeyError, TypeError) as exc:
         raise DeviceError(f"device {params['name']!r}: bad or missing parameter: {exc}") from None
+    model.params = params
+    model.source = str(params_path(name_or_path))
+    return model
