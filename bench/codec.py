@@ -1,7 +1,7 @@
 """Codec cost: nanoseconds per pack and unpack of the base and extended real-time layouts,
 each beside a bare ``struct.Struct`` call of the same format measured in the same run.
 
-Goal (issue 2): the layout's flat path within 1.5x of the bare call. The typed path
+Goal: the layout's flat path within 1.5x of the bare call. The typed path
 (``encode``/``decode`` to dataclasses) is shown too; it is for tools, not the hot loop.
 """
 

@@ -5,12 +5,13 @@ measured in the same run as the unit.
 
 Paths per device (``devices.base``):
 - FK: ``tip(q)`` (plain) vs ``forward(q)`` (numpy path, all candidates);
-- Jacobian: ``jacobian_floats(q)`` where a device has one (SPBS: J = B^-1 A of seed 000
+- Jacobian: ``jacobian_floats(q)`` where a device has one (SPBS: J = B^-1 A of the SPBS paper
   eq (30)) vs ``tip_jacobian(q)``;
 - FK + J + torques: ``joint_torques(q, F)`` (the device's plain-float map, fade-out included)
   vs the base class' numpy map ``J_tip^T F`` with ``condition_number``.
 
-Goal (seed 000's loop at 1 kHz leaves no room for numpy on 3-vectors, performance.md): SPBS
+Goal (the SPBS paper's loop at 1 kHz leaves no room for numpy on 3-vectors, docs/design.md,
+"Performance"): SPBS
 FK + J + torques on the plain-float path within 5x of one bare numpy 3x3 solve.
 """
 

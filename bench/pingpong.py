@@ -1,5 +1,6 @@
 """Raw ping-pong baselines: the fastest a plain Python program can exchange packets of the
-same sizes on this machine, measured in the same run as the framework (performance.md).
+same sizes on this machine, measured in the same run as the framework (docs/design.md,
+"Performance").
 
 ``python -m bench.pingpong serve --transport udp|tcp [--busy-poll]`` is the echo server; it
 prints ``listening PORT`` and answers every packet with one of ``--reply-bytes``.

@@ -1,4 +1,4 @@
-"""The payload sweep of seed 000, section 4.1: the closed loop run for every (rx, tx) row of
+"""The payload sweep of the SPBS paper, section 4.1: the closed loop run for every (rx, tx) row of
 Table 3 over UDP (and the TCP rows of Table 2), N trials of S seconds each, against an
 emulator subprocess, with a raw ping-pong baseline of the same sizes measured in the same
 run, row by row.
@@ -280,7 +280,7 @@ def plot(rows: list[dict], path: Path, args) -> None:
         paper = PAPER_RATES[transport]
         source = "Table 3, Linux" if transport == "udp" else "Table 2"
         ax.plot([rx + tx for rx, tx in paper], list(paper.values()), "x--", color=colour,
-                label=f"{transport.upper()} seed 000 ({source})")  # fmt: skip
+                label=f"{transport.upper()} the SPBS paper ({source})")  # fmt: skip
     ax.set_xlabel("payload per cycle (bytes, rx + tx)")
     ax.set_ylabel("closed-loop rate (Hz)")
     ax.set_title("sampling rate against payload")

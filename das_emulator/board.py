@@ -1,5 +1,5 @@
 """The emulated box's hardware assembled for one device: the only interface the firmware uses
-(seed 000, section 3.2; architecture.md).
+(SPBS paper, section 3.2; docs/design.md).
 
 Signal path per channel (4 channels, whatever the device uses):
 
@@ -47,7 +47,7 @@ BOARD_CHANNELS = DECODER_CHANNELS
 
 @dataclass(frozen=True, slots=True)
 class BoardConfig:
-    """The box's electronics (defaults: seed 000, section 3.2)."""
+    """The box's electronics (defaults: the SPBS paper, section 3.2)."""
 
     dac: DacConfig = field(default_factory=DacConfig)
     adc: AdcConfig = field(default_factory=AdcConfig)

@@ -1,5 +1,5 @@
-"""The box firmware: what the NetBurner's control program does with each packet (seed 000,
-section 3.2; the rules of protocol-and-safety.md).
+"""The box firmware: what the NetBurner's control program does with each packet (the SPBS paper,
+section 3.2; the rules of docs/design.md, "Safety").
 
 Pure and sans-I/O, after aioquic: the adapters call
 

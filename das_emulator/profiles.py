@@ -1,8 +1,8 @@
 """Timing profiles: how long the emulated box takes to answer, so that the closed loop runs
-at the rate the seed measured on the real NetBurner (seed 000, section 4.1, Tables 2 and 3).
+at the rate the seed measured on the real NetBurner (SPBS paper, section 4.1, Tables 2 and 3).
 
 The seed's mean sampling rates fit a straight line in the cycle period,
-period = a + b x payload bytes (hardware.md: within 1.6 % for each UDP column). The
+period = a + b x payload bytes (docs/design.md, "Hardware": within 1.6 % for each UDP column). The
 ``netburner-2010`` profile fits a and b by least squares to the Linux UDP column of Table 3
 and, separately, to the TCP column of Table 2, and paces each reply so that the period seen
 between consecutive commands follows the line. The ``none`` profile (the default) answers at

@@ -1,5 +1,5 @@
 """Thin asyncio adapters around ``BoxFirmware``: a UDP and a TCP data server on one port
-number, and a TCP management server on another (architecture.md, layer 2).
+number, and a TCP management server on another (docs/design.md, layer 2).
 
 They only move bytes: datagrams and reassembled frames go to the firmware, its replies go
 back out at the time it says (the timing profile), and one timer runs the watchdog, the plant

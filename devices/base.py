@@ -1,4 +1,4 @@
-"""The one interface every device model implements (architecture.md, "Device models").
+"""The one interface every device model implements (docs/design.md, "Device models").
 
 A device model turns encoder counts into joint coordinates (SI: rad, or m for a prismatic
 joint), runs forward and inverse kinematics, gives the tip Jacobian, and maps a Cartesian force
@@ -6,7 +6,7 @@ at the tip to joint torques (tau = J^T F, with the device's own paper formula wh
 
 Two paths, measured in ``bench kinematics``:
 - the plain-float path (``tip``, ``joint_torques``) is what the 1 kHz loop calls: tuples of
-  floats, no numpy on tiny vectors (performance.md);
+  floats, no numpy on tiny vectors (docs/design.md, "Performance");
 - the numpy path (``forward``, ``tip_jacobian``, ``jacobian``) is for tools, tests and the CLI.
 """
 

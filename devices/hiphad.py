@@ -1,4 +1,4 @@
-"""HIPHAD v1.0: the R-CUBE translational parallel stage of seed 003 (sections 2-3).
+"""HIPHAD v1.0: the R-CUBE translational parallel stage of the HIPHAD paper (sections 2-3).
 
 Three limbs, one per base axis u_i. Limb i's actuator turns a parallelogram (crank, link 1,
 and its passive twin, link 3) by theta_i1 about an axis perpendicular to u_i; the coupler
@@ -184,7 +184,7 @@ def _scale(a: float, v: Vec3) -> Vec3:
 
 class Hiphad(DeviceModel):
     """HIPHAD v1.0's translational stage: 3 direct-drive actuated joints, platform position in
-    metres (seed 003)."""
+    metres (HIPHAD paper)."""
 
     name = "hiphad"
     n_joints = 3

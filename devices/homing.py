@@ -1,4 +1,4 @@
-"""Homing of a device with relative encoders (seed 003, section 4, HIPHAD): drive each joint to
+"""Homing of a device with relative encoders (HIPHAD paper, section 4, HIPHAD): drive each joint to
 both mechanical limits, compute the middle, go there and hold it with a PID.
 
 A pure state machine: it takes joint angles and the time and returns joint torque

@@ -1,4 +1,5 @@
-"""Pantograph Mk-II: the 2-DOF five-bar haptic device of seed 001 (Campion, Wang, Hayward).
+"""Pantograph Mk-II: the 2-DOF five-bar haptic device of the Pantograph Mk-II paper (Campion, Wang,
+Hayward).
 
 Section III of the paper, in SI units (the paper's millimetres become metres):
 

@@ -1,4 +1,4 @@
-"""The 3-DOF serial planar robot of seed 004 (three Dynamixel XC330-M288-T joints).
+"""The 3-DOF serial planar robot of the planar-robot report (three Dynamixel XC330-M288-T joints).
 
 - Appendix 1 (forward kinematics): the tips of arms 1, 2 and 3 are the partial sums of
   l_j (cos(q_1 + ... + q_j), sin(q_1 + ... + q_j)); the end effector is arm 3's tip (x, y).
@@ -122,7 +122,7 @@ class DlsSettings:
 
 
 class Planar3R(DeviceModel):
-    """3-DOF serial planar arm, end-effector (x, y) in metres (seed 004)."""
+    """3-DOF serial planar arm, end-effector (x, y) in metres (planar-robot report)."""
 
     name = "planar3"
     n_joints = 3

@@ -1,4 +1,4 @@
-"""SPBS: the 4-DOF hybrid spherical haptic device of seed 000 (section 2).
+"""SPBS: the 4-DOF hybrid spherical haptic device of the SPBS paper (section 2).
 
 A spherical 3-DOF parallel platform (three revolute actuators theta1..theta3, all nine revolute
 axes through the centre O) carries an off-centre handle on a prismatic joint d. Geometry:
@@ -408,7 +408,7 @@ def _sym_cond(a, bdiag, det_j: float) -> float:
 
 
 class SPBS(DeviceModel):
-    """The SPBS device (seed 000, section 2): see the module docstring for the conventions."""
+    """The SPBS device (SPBS paper, section 2): see the module docstring for the conventions."""
 
     name = "spbs"
     n_joints = 4

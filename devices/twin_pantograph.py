@@ -1,6 +1,7 @@
-"""Twin planar pantograph: the 3-DOF (x, y, rotation) redundant haptic device of seed 002.
+"""Twin planar pantograph: the 3-DOF (x, y, rotation) redundant haptic device of the
+planar-environment paper.
 
-Two five-bar pantographs (each the linkage of seed 001, eqs (1)-(22), reused from
+Two five-bar pantographs (each the linkage of the Pantograph Mk-II paper, eqs (1)-(22), reused from
 ``devices.pantograph``) drive the two ends of a connecting bar; the handle is pinned at
 the middle of the bar. Four actuators, three task coordinates X_c = (x_c, y_c, alpha) in
 (m, m, rad): the handle point and the bar's angle. The paper's figures with the link lengths
@@ -250,7 +251,8 @@ class ObserverEstimate:
 
 
 class NicosiaObserver:
-    """The simplified Nicosia observer of seed 002, eq (3), for one pantograph; pure, the time
+    """The simplified Nicosia observer of the planar-environment paper, eq (3), for one pantograph;
+    pure, the time
     step is passed in. With theta_tilde = theta - theta_hat_p:
 
         d theta_hat_p / dt = theta_hat_v + k_v theta_tilde            (= velocity estimate)

@@ -1,6 +1,7 @@
 """The busy-poll driver: the same pure ``LockStepCore`` run by a plain loop that spins on a
 non-blocking socket instead of sleeping in an event loop (for a dedicated core; see
-performance.md: waking a sleeping core costs ~30 us each way, which busy polling avoids).
+docs/design.md, "Performance": waking a sleeping core costs ~30 us each way, which busy polling
+avoids).
 
 ``BusyPollLink`` has the surface of ``host.transport.DataLink`` so that a session can use
 either. The spin runs in a worker thread; the asyncio loop keeps the management connection

@@ -1,5 +1,5 @@
-"""The control loop's pure core: ``cycle(counts, now) -> volts`` (architecture.md, the host
-row of the data flow; seed 000, section 4: counts, kinematics, collision, force mapping).
+"""The control loop's pure core: ``cycle(counts, now) -> volts`` (docs/design.md, the host
+row of the data flow; the SPBS paper, section 4: counts, kinematics, collision, force mapping).
 
 One cycle: unwrap the 16-bit counts, counts to joint coordinates, forward kinematics to the
 tip, a filtered tip velocity, the scene's force at the tip, the joint torques of that force

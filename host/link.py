@@ -2,7 +2,7 @@
 time go in, the next command's bytes come out. The asyncio UDP and TCP adapters
 (``host.transport``) and the busy-poll driver (``host.busypoll``) all run this same core.
 
-Rules (protocol-and-safety.md, host side):
+Rules (docs/design.md, "Safety", host side):
 
 - one command in flight: a sample that arrives while none is outstanding answers a command
   already answered (the reply to a resend, or a stray) and is counted ``late``, not cycled;

@@ -1,5 +1,5 @@
 """One host run against a box: connect, greet, claim, configure, run the loop, and always
-stop cleanly (zero commands, release) whatever ends the run (protocol-and-safety.md, host
+stop cleanly (zero commands, release) whatever ends the run (docs/design.md, "Safety", host
 side). This is what ``python -m host run`` and ``demo`` call; the bench drives it too.
 """
 

@@ -1,4 +1,4 @@
-"""Link-quality statistics (protocol-and-safety.md, host side): cycle rate, round-trip and
+"""Link-quality statistics (docs/design.md, "Safety", host side): cycle rate, round-trip and
 period percentiles (p50 / p99 / p99.9 / max), and the loss, late, duplicate and reordered
 counts. Appending is a float store into a preallocated array; percentiles are computed off
 the hot path (a recent window for the dashboard, everything for the final report)."""

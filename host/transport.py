@@ -1,4 +1,4 @@
-"""Thin asyncio adapters that run a ``LockStepCore`` over UDP or TCP (architecture.md,
+"""Thin asyncio adapters that run a ``LockStepCore`` over UDP or TCP (docs/design.md,
 layer 2). They own the sockets and the timers; every decision is the core's.
 
 ``open_data_link(kind, host, port)`` connects (so that the local port is known before the box

@@ -1,5 +1,5 @@
 """Numeric codes shared by both ends: error codes of management responses and exceptions, and
-fault codes of the box (protocol-and-safety.md, "the cause of every loss of force").
+fault codes of the box (docs/design.md, "Safety", "the cause of every loss of force").
 
 Both are ``IntEnum``s so that they travel as small integers in msgpack; ``docs/protocol.md``
 has a table of each, checked against these enums by the test suite.

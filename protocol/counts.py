@@ -1,6 +1,6 @@
 """16-bit quadrature counter arithmetic, the one place that knows the FPGA registers wrap.
 
-The box's Spartan-IIE keeps one 16-bit two's-complement counter per axis (seed 000, section
+The box's Spartan-IIE keeps one 16-bit two's-complement counter per axis (SPBS paper, section
 3.2); the wire carries it as ``>h``. The emulator wraps with ``wrap_int16``, the host extends
 the wrapped values with ``unwrap_int16``.
 """

@@ -1,4 +1,4 @@
-"""Error hierarchy of the project (style.md, point 6): who was at fault, and a code.
+"""Error hierarchy of the project (docs/design.md, "Errors"): who was at fault, and a code.
 
 - ``LocalProtocolError``: this side was about to send something the protocol forbids (a value
   out of range, a message that does not fit), or used an API wrongly.

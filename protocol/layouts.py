@@ -1,5 +1,5 @@
-"""Real-time packet layouts: the base 8-byte sample and 16-byte control packets of seed 000
-(section 3.3, Figs 10-11) and their extended sizes (protocol-and-safety.md).
+"""Real-time packet layouts: the base 8-byte sample and 16-byte control packets of the SPBS paper
+(section 3.3, Figs 10-11) and their extended sizes (docs/design.md, "Safety").
 
 Byte order is big-endian (the box's ColdFire 5272 is big-endian). Every layout is declared
 here once, as a ``struct.Struct`` compiled at import, with a named field table that

@@ -1,5 +1,5 @@
 """The management channel: msgpack messages over TCP, beside the real-time data port
-(architecture.md, "Management channel").
+(docs/design.md, "Management channel").
 
 Wire form. Each message is one frame: a u32 big-endian body length (``protocol.framing``),
 then a msgpack map with the keys ``type`` (the message name), ``id`` (an integer chosen by

@@ -1,4 +1,4 @@
-"""A small seeded UDP impairment relay for tests (protocol-and-safety.md, "How it is
+"""A small seeded UDP impairment relay for tests (docs/design.md, "Safety", "How it is
 tested"): it sits between a host and a box on loopback and drops or duplicates datagrams
 with given probabilities, in each direction, reproducibly."""
 

@@ -1,4 +1,4 @@
-"""``python -m host kinematics`` run as a real subprocess: Table 1 of seed 000 through the
+"""``python -m host kinematics`` run as a real subprocess: Table 1 of the SPBS paper through the
 command line, every shipped device at home, and the error paths (exit 2, one line, no
 traceback)."""
 
@@ -18,7 +18,7 @@ pytestmark = pytest.mark.integration
 
 REPO = Path(__file__).resolve().parents[1]
 
-# Table 1 of seed 000 (section 2.3)
+# Table 1 of the SPBS paper (section 2.3)
 TABLE1_ARGS = [
     "spbs",
     "--joints", "40.39", "8.42", "9.43", "--deg",

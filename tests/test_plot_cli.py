@@ -1,5 +1,5 @@
 """``python -m host plot`` (host/commands/plot.py) through a real subprocess, on a synthetic
-wall-push recording (seed 000 section 4.3, Figs 17-19) written with the Recorder."""
+wall-push recording (the SPBS paper section 4.3, Figs 17-19) written with the Recorder."""
 
 from __future__ import annotations
 

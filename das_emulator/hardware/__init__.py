@@ -1,4 +1,4 @@
-"""The emulated box's electronics (seed 000, section 3.2): quadrature decoders, DAC, servo
+"""The emulated box's electronics (SPBS paper, section 3.2): quadrature decoders, DAC, servo
 amplifiers, motors and ADC. Each module is pure: state advances only when told, with the time
 passed in."""
 

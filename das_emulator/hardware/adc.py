@@ -1,4 +1,4 @@
-"""The MAX1203 ADC and what is wired to it (seed 000, sections 3.2 and 4.3).
+"""The MAX1203 ADC and what is wired to it (SPBS paper, sections 3.2 and 4.3).
 
 The MAX1203 converts 8 channels, 12 bits over 0-5 V (one step 5 V / 4096 = 1.22 mV; a code is
 the input divided by the step, rounded down, saturated to 0..4095). In the seed it reads the

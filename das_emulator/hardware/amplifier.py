@@ -1,4 +1,4 @@
-"""The AMC 25A8 servo amplifiers in current mode (seed 000, section 3.2).
+"""The AMC 25A8 servo amplifiers in current mode (SPBS paper, section 3.2).
 
 Each amplifier turns its differential input (V) into motor current (A) through its
 transconductance, the device's ``ActuatorSpec.amplifier_gain_a_per_v``. The output is clamped
@@ -6,7 +6,7 @@ to the configured current limit (default ``ActuatorSpec.current_limit_a``: for t
 100 mNm software torque limit over 19.4 mNm/A = 5.15 A), which can never be set above the
 25A8's 25 A peak rating.
 
-Heating (protocol-and-safety.md): an I^2 t accumulator integrates (i^2 - i_cont^2) dt, never
+Heating (docs/design.md, "Safety"): an I^2 t accumulator integrates (i^2 - i_cont^2) dt, never
 below zero. The 25A8 delivers its peak current for about 2 s, so its budget is
 (i_peak^2 - i_cont^2) * 2 s. When the accumulator reaches the budget the output folds back to
 the continuous rating (12.5 A, as the seed configured it); it recovers once the accumulator has

@@ -1,4 +1,4 @@
-"""The MAX525 DAC feeding the servo amplifiers' differential inputs (seed 000, section 3.2).
+"""The MAX525 DAC feeding the servo amplifiers' differential inputs (SPBS paper, section 3.2).
 
 The MAX525 has four 12-bit channels written over QSPI, each 0 V to 5 V. Its transfer function
 is ``VOUT = 2 * VREF * code / 4096`` (output amplifiers at a gain of 2 with a 2.5 V reference,
@@ -34,7 +34,7 @@ MAX525_CHANNELS = 4
 
 @dataclass(frozen=True, slots=True)
 class DacConfig:
-    """A MAX525 wired as the amplifiers' command source (defaults: seed 000, section 3.2)."""
+    """A MAX525 wired as the amplifiers' command source (defaults: the SPBS paper, section 3.2)."""
 
     bits: int = MAX525_BITS
     reference_v: float = MAX525_REFERENCE_V

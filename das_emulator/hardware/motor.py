@@ -1,4 +1,4 @@
-"""The Maxon DC brush motors (seed 000, section 3.2).
+"""The Maxon DC brush motors (SPBS paper, section 3.2).
 
 Torque is the torque constant times the armature current (19.4 mNm/A for the SPBS's Maxon
 motors; in SI the back-EMF constant equals it, 0.0194 V s/rad). The terminal voltage is

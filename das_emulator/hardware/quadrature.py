@@ -1,4 +1,4 @@
-"""The FPGA's quadrature decoders: four 16-bit position counters (seed 000, section 3.2).
+"""The FPGA's quadrature decoders: four 16-bit position counters (SPBS paper, section 3.2).
 
 The Spartan-IIE XC2S200E decodes channels A and B of four HEDL 5540 encoders (500 lines per
 turn; x4 decoding counts every edge, 2000 counts per motor turn) into one 16-bit

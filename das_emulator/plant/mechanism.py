@@ -1,5 +1,5 @@
 """The emulated mechanism: joint dynamics driven by the motors and the operator's hand
-(architecture.md, "plant"; the physical device is the host's device model).
+(docs/design.md, "plant"; the physical device is the host's device model).
 
 Model, per joint j (SI; rad or m, N*m or N, joint side of any transmission):
 

@@ -1,5 +1,5 @@
-"""The simulated operator: where the hand wants the tip to be (architecture.md, "simulated
-operator"; seed 000, section 4.3).
+"""The simulated operator: where the hand wants the tip to be (docs/design.md, "simulated
+operator"; the SPBS paper, section 4.3).
 
 An operator is a trajectory of hand targets in the device's task space (metres, base frame),
 whose clock starts when a host first drives the motors (``Board.apply_volts``): until then
@@ -9,7 +9,7 @@ Chosen by name:
 
 - ``idle``: no hand on the handle (no force at all);
 - ``hold``: the hand holds the handle where it was at start;
-- ``wall-push`` (the default): the experiment of seed 000 section 4.3. From the start (home)
+- ``wall-push`` (the default): the experiment of the SPBS paper section 4.3. From the start (home)
   tip the target moves along one task axis (z for 3-D devices, the wall at z = 0.020 m of the
   seed for the SPBS; the second axis, y, for planar devices, toward a wall 20 mm from home) to
   a few millimetres past the wall, so that the operator really pushes into a rendered wall,

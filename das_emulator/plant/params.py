@@ -98,7 +98,7 @@ class HandModel:
 
 @dataclass(frozen=True, slots=True)
 class WallPushProfile:
-    """The wall-push motion (seed 000, section 4.3): from the start tip, along task ``axis``,
+    """The wall-push motion (SPBS paper, section 4.3): from the start tip, along task ``axis``,
     to ``overshoot_m`` past the wall, hold, back, rest, repeated."""
 
     axis: int

@@ -7,7 +7,7 @@ DEVICE is a shipped device name or the path of a device TOML file. ``--joints`` 
 per joint in SI units (rad, or m for a prismatic joint); ``--deg`` reads the revolute ones in
 degrees. Trailing joints a device marks optional (SPBS: the handle extension d) default to
 their home value. ``--force`` takes as many components as the device's task space (for SPBS a
-force in N at the tip, seed 000 section 2.3); ``--at`` moves its point of application for
+force in N at the tip, the SPBS paper section 2.3); ``--at`` moves its point of application for
 devices with a lever arm (SPBS: r of eq (39)); elsewhere the force acts at the tip.
 
 With ``--json`` one object is printed: ``joints`` (SI), ``tip`` (m), ``rotation`` (3x3 or

@@ -1,4 +1,4 @@
-"""Plot a recording the way seed 000 section 4.3 shows the wall-push experiment (Figs 17-19).
+"""Plot a recording the way the SPBS paper section 4.3 shows the wall-push experiment (Figs 17-19).
 
 ``python -m host plot FILE [-o OUT.png] [--title T] [--dpi N]``
 
@@ -24,7 +24,9 @@ from host.recorder import read_recording
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-HELP = "plot a recording: tip position, force and joint torques against time (seed 000 Figs 17-19)"
+HELP = (
+    "plot a recording: tip position, force and joint torques against time (SPBS paper, Figs 17-19)"
+)
 
 #: (panel label with units, scale from SI to the displayed unit, columns)
 PANELS: tuple[tuple[str, float, tuple[str, ...]], ...] = (

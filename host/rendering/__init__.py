@@ -1,14 +1,14 @@
 """Haptic rendering: scenes of effects whose forces add up, checked for stability at the
-loop's rate (architecture.md, "Scenes and rendering").
+loop's rate (docs/design.md, "Scenes and rendering").
 
 - ``scene``: ``Scene``, ``load_scene``, ``available_scenes`` (TOML scene files)
 - ``effect``: the ``Effect`` interface and regions
 - ``contacts``: plane wall, sphere, box behind a god-object proxy (seeds 000 and 002)
-- ``friction``: reset-integrator dry friction (Haessig and Friedland; seed 002)
-- ``fields``: spring matrix, damping and facilitating areas (seed 004)
-- ``rough``: the rough wall (seed 004)
-- ``pixel_grid``: seed 004's 300 x 600 x 6 pixel environment
-- ``fem``: the condensed linear-FEM deformable block (seed 002)
+- ``friction``: reset-integrator dry friction (Haessig and Friedland; the planar-environment paper)
+- ``fields``: spring matrix, damping and facilitating areas (planar-robot report)
+- ``rough``: the rough wall (planar-robot report)
+- ``pixel_grid``: the planar-robot report's 300 x 600 x 6 pixel environment
+- ``fem``: the condensed linear-FEM deformable block (planar-environment paper)
 - ``stability``: the passivity guard and direction-keeping saturation
 """
 

@@ -23,12 +23,12 @@ The stability guard counts that term as virtual damping.
 A tool found inside an object on the first cycle (or after ``reset``) feels nothing from it
 until it has come out: no force step when a run starts with the tool where an object is (e.g.
 HIPHAD's home (0.1, 0.1, 0.1) m lies inside the seed-000 wall's half-space), in the spirit of
-protocol-and-safety.md's "leaving the fault never produces a torque step".
+docs/design.md, "Safety"'s "leaving the fault never produces a torque step".
 
 Objects are in the scene's frame; boxes are axis-aligned. All three work in 2-D too (a line
 wall, a disc, a rectangle): inside, the arithmetic is on unpacked 3-vectors (a 2-D tip is
 padded with z = 0 and a 2-D box reaches from z = -inf to +inf), three to four times faster than
-loops over tuples (performance.md).
+loops over tuples (docs/design.md, "Performance").
 """
 
 from __future__ import annotations

@@ -2,7 +2,7 @@
 
 An effect maps the tool tip's position ``x`` (m) and velocity ``v`` (m/s), tuples of plain
 floats in the scene's dimension, and the cycle period ``dt`` (s) to a force on the tool (N).
-The forces of all effects of a scene add up (seed 004, section II.G, eq. (10)).
+The forces of all effects of a scene add up (planar-robot report, section II.G, eq. (10)).
 
 Each effect also states the largest stiffness K (N/m) and the largest virtual damping |B|
 (N s/m) it can present to the tool, which the stability guard checks against the loop rate

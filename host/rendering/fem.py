@@ -1,5 +1,5 @@
 """A deformable planar block by condensed linear finite elements with precomputed responses:
-seed 002, "Virtual environment simulation", eqs. (4)-(5) and Fig. 6.
+the planar-environment paper, "Virtual environment simulation", eqs. (4)-(5) and Fig. 6.
 
 Load time (numpy): a rectangular block of width W and height H, clamped along its base, is
 meshed with linear (constant-strain) triangles, four per grid cell round a centre node, so the
@@ -263,7 +263,7 @@ class CondensedBlock:
 
 
 class FemBlock(Effect):
-    """The deformable block of seed 002 as an effect (2-D scenes)."""
+    """The deformable block of the planar-environment paper as an effect (2-D scenes)."""
 
     type_name = "fem_block"
     dims = (2,)

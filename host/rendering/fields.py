@@ -1,4 +1,4 @@
-"""Force fields of seed 004's environment editor (section II.G), as analytic effects:
+"""Force fields of the planar-robot report's environment editor (section II.G), as analytic effects:
 
 - a spring with a stiffness matrix, eq. (7): ``f = -K (x - anchor) - b v`` with
   ``K = [[K_x, K_xy], [K_xy, K_y]]`` (3 x 3 in 3-D), symmetric and positive semi-definite;

@@ -1,9 +1,11 @@
-"""The pixel-grid environment of seed 004 (sections II.G and III.F, and its environment
+"""The pixel-grid environment of the planar-robot report (sections II.G and III.F, and its
+environment
 editor): the planar workspace cut into square pixels (1 mm in the seed), each holding a
 channel vector of length 6, looked up once per cycle at the tool's pixel; the forces of the
 effects stored there add up (eq. (10)).
 
-Channels (seed 004, III.F: "one element stores the type of information, two elements store the
+Channels (planar-robot report, III.F: "one element stores the type of information, two elements
+store the
 forces at each position, one element stores the damping coefficient, and the last two store
 the direction vector for the facilitating areas"):
 

@@ -1,4 +1,5 @@
-"""A rough wall: seed 004, section II.G, "Smooth walls and rough walls": a wall is a spring of
+"""A rough wall: the planar-robot report, section II.G, "Smooth walls and rough walls": a wall is a
+spring of
 very high stiffness; "for the rough walls, when moving along the edge, random stiffness K and
 random thickness were used to simulate tactile perception".
 

@@ -1,5 +1,5 @@
-"""Scenes: a named list of effects read from TOML, whose forces add up (architecture.md,
-"Scenes and rendering"; seed 004, eq. (10)).
+"""Scenes: a named list of effects read from TOML, whose forces add up (docs/design.md,
+"Scenes and rendering"; the planar-robot report, eq. (10)).
 
 A scene file::
 
@@ -61,7 +61,8 @@ DEFAULT_SCENE = "wall"
 #: ``type`` key -> (effect class, parameter dataclass)
 EFFECT_TYPES: dict[str, tuple[type[Effect], type]] = {
     "plane": (PlaneWall, PlaneParams),
-    # seed 004: a rigid wall is "a spring with a very high stiffness", i.e. a plane wall
+    # the planar-robot report: a rigid wall is "a spring with a very high stiffness", i.e. a plane
+    # wall
     "rigid_wall": (PlaneWall, PlaneParams),
     "sphere": (SphereContact, SphereParams),
     "box": (BoxContact, BoxParams),

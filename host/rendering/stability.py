@@ -1,5 +1,5 @@
 """The stability guard: each effect's stiffness and damping against the rate the loop actually
-runs at (architecture.md, "Scenes and rendering"), and direction-keeping force saturation.
+runs at (docs/design.md, "Scenes and rendering"), and direction-keeping force saturation.
 
 The rule: Colgate and Schenkel, "Passivity of a class of sampled-data systems: application to
 haptic interfaces" (J. Robotic Systems 14(1), 1997). A virtual wall ``K + B (z - 1) / (T z)``
@@ -18,7 +18,8 @@ checks the sum over all effects (worst case, all acting at once).
 The device damping: ``DEFAULT_DEVICE_DAMPING_NS_PER_M`` = 3.0 N s/m stands for the physical
 damping the loop can count on at the tool, the mechanism's viscous friction plus the grasping
 hand (whose damping is of the order of a few N s/m). It is chosen so that the rule reproduces
-seed 000, section 4.1: "to realistically simulate collisions with rigid objects (high stiffness
+the SPBS paper, section 4.1: "to realistically simulate collisions with rigid objects (high
+stiffness
 such as 1000 N/m), desired sampling rates are at least 200 Hz": with the shipped wall's
 0.5 N s/m of damping, 1000 N/m needs T < 2 (3.0 - 0.5) / 1000 = 5 ms, i.e. 200 Hz. Pass a
 smaller ``device_damping`` (the bare mechanism's) for a conservative check.

@@ -1,4 +1,4 @@
-"""Properties every shipped device model must have, whatever its family (architecture.md,
+"""Properties every shipped device model must have, whatever its family (docs/design.md,
 "Device models"): it loads from its TOML file, its analytic tip Jacobian agrees with finite
 differences, counts survive a round trip, and the torque map is finite, linear and does the
 virtual work of the force it renders. The registry's errors are checked here too.

@@ -1,4 +1,4 @@
-"""HIPHAD v1.0 (seed 003): kinematics eq. (1)-(4), passive joints (5)-(7), gravity torques
+"""HIPHAD v1.0 (HIPHAD paper): kinematics eq. (1)-(4), passive joints (5)-(7), gravity torques
 (12)-(15) against the potential energy, and the homing procedure of section 4."""
 
 from __future__ import annotations

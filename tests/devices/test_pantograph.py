@@ -1,4 +1,5 @@
-"""Pantograph Mk-II device model against seed 001, section III (eqs (1)-(25), Figs. 5, 6, 8)."""
+"""Pantograph Mk-II device model against the Pantograph Mk-II paper, section III (eqs (1)-(25),
+Figs. 5, 6, 8)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,5 @@
-"""3-DOF serial planar robot (seed 004): appendix FK and J, damped least squares eq. (4)-(5),
+"""3-DOF serial planar robot (planar-robot report): appendix FK and J, damped least squares eq.
+(4)-(5),
 tau = J^T f against Table IV, friction eq. (2) with Table II, the 500 mA limit."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""SPBS device model against seed 000: Table 1 (J, w, tau), Table 4 (tip round trips through
+"""SPBS device model against the SPBS paper: Table 1 (J, w, tau), Table 4 (tip round trips through
 the encoders), FK of IK, the selection rule, the Jacobians and the static map.
 
 ``pytest tests/devices/test_spbs.py -q -s`` prints how close each table figure comes.
@@ -22,7 +22,8 @@ from devices.spbs import (
     rotation_from_fixed_angles,
 )
 
-# ---- Table 1 of seed 000 (section 2.3) ------------------------------------------------------
+# ---- Table 1 of the SPBS paper (section 2.3)
+# ------------------------------------------------------
 TABLE1_THETA_DEG = (40.39, 8.42, 9.43)
 TABLE1_R_M = (0.0748, 0.0250, -0.00797)
 TABLE1_F_N = (0.0, -813.981, 0.0)
@@ -33,7 +34,8 @@ TABLE1_J = (
     (2.152, -1.025, -0.224),
     (0.673, 0.810, -0.597),
 )
-#: Table 4 of seed 000 (section 4.2): measured y-z (m) on the device, and the paper's calculated
+#: Table 4 of the SPBS paper (section 4.2): measured y-z (m) on the device, and the paper's
+#: calculated
 TABLE4_MEASURED_YZ = (
     (0.050, 0.000),
     (0.050, -0.050),

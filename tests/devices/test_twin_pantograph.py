@@ -1,4 +1,5 @@
-"""Twin planar pantograph (seed 002): J_c, redundancy resolved by the least internal force along
+"""Twin planar pantograph (planar-environment paper): J_c, redundancy resolved by the least
+internal force along
 the connecting bar, and the Nicosia observer of eq (3) on simulated plants."""
 
 from __future__ import annotations

@@ -1,4 +1,4 @@
-"""The emulated box's electronics (seed 000, section 3.2): decoders, DAC, amplifiers, motors,
+"""The emulated box's electronics (SPBS paper, section 3.2): decoders, DAC, amplifiers, motors,
 ADC. Pure, manual clock."""
 
 from __future__ import annotations

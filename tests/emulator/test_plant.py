@@ -174,7 +174,8 @@ def test_the_hand_force_saturates_at_its_maximum():
     assert math.hypot(*plant.hand_force) == pytest.approx(0.5)
 
 
-# ---- the default operator: the wall push of seed 000, section 4.3 ---------------------------
+# ---- the default operator: the wall push of the SPBS paper, section 4.3
+# ---------------------------
 
 
 def test_wall_push_profile_is_smooth_and_periodic():

@@ -31,7 +31,7 @@ ALL_LAYOUTS = [*SAMPLE_LAYOUTS.values(), *CONTROL_LAYOUTS.values()]
 def test_sizes_cover_the_benchmark_and_more():
     assert SAMPLE_SIZES == tuple(range(8, 65, 2))
     assert CONTROL_SIZES == tuple(range(16, 65, 2))
-    # Table 3 of seed 000: every (rx, tx) pair exists
+    # Table 3 of the SPBS paper: every (rx, tx) pair exists
     for rx, tx in [(8, 16), (10, 16), (12, 16), (14, 16), (16, 16), (18, 18), (24, 24)]:
         assert sample_layout(rx).size == rx and control_layout(tx).size == tx
 

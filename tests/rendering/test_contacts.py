@@ -1,4 +1,5 @@
-"""Contacts behind a god-object proxy: plane wall (seed 000, 4.3), sphere, box (seed 002)."""
+"""Contacts behind a god-object proxy: plane wall (SPBS paper, 4.3), sphere, box
+(planar-environment paper)."""
 
 from __future__ import annotations
 

@@ -1,4 +1,4 @@
-"""Reset-integrator dry friction (Haessig and Friedland 1991; seed 002)."""
+"""Reset-integrator dry friction (Haessig and Friedland 1991; the planar-environment paper)."""
 
 from __future__ import annotations
 
