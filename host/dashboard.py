@@ -7,12 +7,18 @@ writes as they are (no tables, no wrapping, no layout engine), because rendering
 GIL and a slow frame would delay the loop's wake-up. ``python -m host.dashboard`` shows a
 sample frame and what building and rendering one costs.
 
-Units: positions are shown in mm (SI m inside), forces in N, torques in N*m (N for a
-prismatic joint), times in us or s as labelled.
+Units: positions are shown in mm (SI m inside), forces in N, times in us or s as labelled.
+Torques are joint-side figures, after the transmission (N*m, N for a prismatic joint), each
+against the joint-side limit of its motor (the motor's torque limit times the transmission):
+a 0.100 N*m motor through 10:1 is limited to 1.00 N*m at its joint. The snapshot's optional
+``joint_units`` (``"N*m"`` or ``"N"`` per joint; N*m when absent) and
+``motor_torque_limits`` (N*m, motor side, per joint; not shown when absent) say which joint
+is prismatic and where each limit comes from.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from collections.abc import Callable
 from typing import TYPE_CHECKING
@@ -35,7 +41,7 @@ NEAR_LIMIT = 0.8
 #: torque fraction of its limit counted as "at the limit" (the clamp's own rounding)
 AT_LIMIT = 0.999
 #: cells of a torque bar and of the progress bar
-TORQUE_BAR_CELLS = 24
+TORQUE_BAR_CELLS = 20
 PROGRESS_BAR_CELLS = 30
 
 _LABEL = Style(bold=True, color="cyan")
@@ -140,6 +146,67 @@ def torque_level(torque: float, limit: float) -> str:
 _LEVEL_STYLE = {"ok": _OK, "near": _NEAR, "at": _AT}
 
 
+def _sig(x: float) -> str:
+    """Three significant figures, trailing zeros kept (1.00, 0.100, 20.0), whole from 100."""
+    if not math.isfinite(x):
+        return _DASH
+    return f"{x:.0f}" if abs(x) >= 100.0 else f"{x:#.3g}"
+
+
+def joint_units(snapshot: LoopSnapshot) -> tuple[str, ...]:
+    """``"N"`` (a prismatic joint, a force) or ``"N*m"`` for each joint of ``snapshot``,
+    from its optional ``joint_units``; N*m where it says nothing."""
+    given = getattr(snapshot, "joint_units", None) or ()
+    return tuple(
+        "N" if i < len(given) and str(given[i]).strip() == "N" else "N*m"
+        for i in range(len(snapshot.torques))
+    )
+
+
+def motor_side(joint_limit: float, motor_limit: float, unit: str, *, dot: bool = False) -> str:
+    """Where a joint-side limit comes from: ``"0.100 N*m x 10:1"`` (the transmission), or for
+    a prismatic joint ``"0.100 N*m / 5.00 mm"`` (the lever: motor torque per joint force);
+    empty when either limit is unusable."""
+    if not (
+        math.isfinite(joint_limit) and math.isfinite(motor_limit) and joint_limit > 0.0
+    ) or not (motor_limit > 0.0):
+        return ""
+    nm = "N·m" if dot else "N*m"
+    if unit == "N":
+        return f"{_sig(motor_limit)} {nm} / {_sig(motor_limit / joint_limit * 1e3)} mm"
+    return f"{_sig(motor_limit)} {nm} x {joint_limit / motor_limit:.3g}:1"
+
+
+def _motor_limits(snapshot: LoopSnapshot) -> tuple[float, ...]:
+    return tuple(getattr(snapshot, "motor_torque_limits", None) or ())
+
+
+def _torque_header(snapshot: LoopSnapshot, units: tuple[str, ...]) -> str:
+    """The torque block's heading: joint side, and the motor limits behind the joint ones."""
+    motors = _motor_limits(snapshot)
+    limits = snapshot.torque_limits
+    groups: list[tuple[str, list[int]]] = []
+    for i, unit in enumerate(units):
+        joint = limits[i] if i < len(limits) else math.nan
+        motor = motors[i] if i < len(motors) else math.nan
+        text = motor_side(joint, motor, unit, dot=True)
+        if not text:
+            return "joint side; limit = motor limit x transmission"
+        if groups and groups[-1][0] == text:
+            groups[-1][1].append(i)
+        else:
+            groups.append((text, [i]))
+    if not groups:
+        return "joint side; limit = motor limit x transmission"
+    if len(groups) == 1:
+        return f"joint side; limit = motor {groups[0][0]}"
+    parts = [
+        f"{text} ({joints[0]}{'' if len(joints) == 1 else f'-{joints[-1]}'})"
+        for text, joints in groups
+    ]
+    return "joint side; motor " + ", ".join(parts)
+
+
 def _duration(seconds: float) -> str:
     if not math.isfinite(seconds):
         return _DASH
@@ -198,20 +265,22 @@ def render(snapshot: LoopSnapshot) -> Frame:
     text.append("\n")
 
     limits = s.torque_limits
-    if not s.torques:
-        _label(text, "torque N·m")
-        text.append(_DASH, _DIM)
-        text.append("\n")
+    units = joint_units(s)
+    _label(text, "torque")
+    text.append(_torque_header(s, units) if s.torques else _DASH, _DIM)
+    text.append("\n")
     for i, tau in enumerate(s.torques):
-        _label(text, "torque N·m" if i == 0 else "")
+        unit = "N" if units[i] == "N" else "N·m"
+        _label(text, "")
         text.append(f"{i} ", _DIM)
-        text.append(_num(tau, "+.4f", 9) + "  ", _VALUE)
+        text.append(_num(tau, "+.4f", 9), _VALUE)
+        text.append(f" {unit:<3}  ", _DIM)
         limit = limits[i] if i < len(limits) else math.nan
         level = torque_level(tau, limit)
         if level:
             style = _LEVEL_STYLE[level]
             _bar(text, abs(tau) / limit, TORQUE_BAR_CELLS, style)
-            text.append(f" {100.0 * abs(tau) / limit:4.0f}% of {limit:.3f}", style)
+            text.append(f" {100.0 * abs(tau) / limit:4.0f}% of {_sig(limit)} {unit}", style)
             if level == "at":
                 text.append(" AT LIMIT", _AT)
         else:
@@ -268,16 +337,28 @@ def format_summary(snapshot: LoopSnapshot) -> str:
     finite = [f for f in s.force if math.isfinite(f)]
     magnitude = math.sqrt(sum(f * f for f in finite)) if finite else math.nan
     lines.append(f"force (N): {vec(s.force, 1.0)}  |F| {_num(magnitude, '.3f', 0)}")
-    torques = []
+    units = joint_units(s)
+    motors = _motor_limits(s)
+    if not s.torques:
+        lines.append(f"joint torques: {_DASH}")
     for i, tau in enumerate(s.torques):
+        unit = units[i]
         limit = s.torque_limits[i] if i < len(s.torque_limits) else math.nan
-        entry = f"{i} {_num(tau, '+.4f', 0)}"
+        kind = "force" if unit == "N" else "torque"
+        entry = f"joint {i} {kind}: {_num(tau, '+.4f', 0)} {unit}"
         level = torque_level(tau, limit)
         if level:
-            entry += f" ({100.0 * abs(tau) / limit:.0f}% of {limit:.3f}"
-            entry += ", at limit)" if level == "at" else ")"
-        torques.append(entry)
-    lines.append(f"torques (N*m, N prismatic): {', '.join(torques) or _DASH}")
+            entry += (
+                f" = {100.0 * abs(tau) / limit:.0f}% of its joint-side limit {_sig(limit)} {unit}"
+            )
+            motor = motor_side(limit, motors[i] if i < len(motors) else math.nan, unit)
+            if motor:
+                entry += f" (motor limit {motor})"
+            if level == "at":
+                entry += ", at the limit"
+        else:
+            entry += " (no limit)"
+        lines.append(entry)
     lines.append(f"clamped: {'yes' if s.clamped else 'no'}; fault: {s.fault or 'none'}")
     return "\n".join(lines)
 
@@ -338,7 +419,10 @@ class Dashboard:
 
 def sample_snapshot() -> LoopSnapshot:
     """A busy SPBS wall-push snapshot, for measuring and for a look at the layout."""
+    per_joint = {"joint_units": ("N*m", "N*m", "N*m", "N"), "motor_torque_limits": (0.1,) * 4}
+    known = {f.name for f in dataclasses.fields(LoopSnapshot)}
     return LoopSnapshot(
+        **{k: v for k, v in per_joint.items() if k in known},
         elapsed_s=12.34,
         duration_s=30.0,
         cycles=12_340,
@@ -349,8 +433,8 @@ def sample_snapshot() -> LoopSnapshot:
         late=2,
         tip=(0.346, 0.050, 0.0213),
         force=(0.0, 0.0, -1.3),
-        torques=(0.201, 0.0, -0.287, 0.95),
-        torque_limits=(0.3, 0.3, 0.3, 2.0),
+        torques=(0.67, 0.0, -0.957, 9.5),
+        torque_limits=(1.0, 1.0, 1.0, 20.0),  # SPBS: 0.100 N*m motors, 10:1 and a 5 mm drum
         clamped=True,
         transport="udp",
         device="spbs",

@@ -74,8 +74,31 @@ def line_with(text: str, needle: str) -> str:
 
 def torque_line(text: str, joint: int) -> str:
     lines = text.splitlines()
-    start = next(i for i, line in enumerate(lines) if "torque" in line)
-    return lines[start + joint]
+    start = next(i for i, line in enumerate(lines) if "torque" in line and "joint side" in line)
+    return lines[start + 1 + joint]  # under the heading
+
+
+@dataclasses.dataclass(frozen=True)
+class JointSnapshot(LoopSnapshot):
+    """A snapshot with the per-joint fields the dashboard reads when the loop gives them."""
+
+    joint_units: tuple[str, ...] = ()
+    motor_torque_limits: tuple[float, ...] = ()
+
+
+def with_joints(snapshot: LoopSnapshot, **fields) -> JointSnapshot:
+    base = {f.name: getattr(snapshot, f.name) for f in dataclasses.fields(LoopSnapshot)}
+    return JointSnapshot(**{**base, **fields})
+
+
+#: the SPBS: three 0.100 N*m motors through 10:1 cams and a prismatic handle on a 5 mm drum
+SPBS = with_joints(
+    SNAP,
+    torques=(0.22, 0.0, -0.5, 20.0),
+    torque_limits=(1.0, 1.0, 1.0, 20.0),
+    joint_units=("N*m", "N*m", "N*m", "N"),
+    motor_torque_limits=(0.1, 0.1, 0.1, 0.1),
+)
 
 
 def test_frame_shows_the_snapshot_numbers() -> None:
@@ -106,7 +129,7 @@ def test_torque_bars_reflect_their_limits() -> None:
         torque_line(text, j).count("━") + torque_line(text, j).count("─") == TORQUE_BAR_CELLS
         for j in range(4)
     )
-    assert "50% of 0.300" in torque_line(text, 0)
+    assert "50% of 0.300 N·m" in torque_line(text, 0)
     assert "AT LIMIT" in torque_line(text, 3) and "AT LIMIT" not in torque_line(text, 2)
     # a larger limit, a shorter bar
     wide = text_of(dataclasses.replace(SNAP, torque_limits=(0.6, 0.6, 0.6, 0.6)))
@@ -175,7 +198,8 @@ def test_summary_is_plain_text_with_the_numbers() -> None:
         "lost 3, late 2, duplicates 5, reordered 7, resends 11",
         "x +346.000  y +50.000  z +21.300",
         "|F| 1.000",
-        "3 +0.3000 (100% of 0.300, at limit)",
+        "joint 0 torque: +0.1500 N*m = 50% of its joint-side limit 0.300 N*m",
+        "joint 3 torque: +0.3000 N*m = 100% of its joint-side limit 0.300 N*m, at the limit",
         "clamped: yes; fault: watchdog",
     ):
         assert needle in summary, needle
@@ -214,3 +238,41 @@ def test_dashboard_survives_a_failing_snapshot() -> None:
 def test_refresh_rate_must_be_positive() -> None:
     with pytest.raises(ValueError, match="refresh_hz"):
         Dashboard(sample_snapshot, refresh_hz=0)
+
+
+def test_torques_are_labelled_joint_side_with_the_motor_limit_behind_them() -> None:
+    text = text_of(SPBS)
+    heading = line_with(text, "torque")
+    assert heading.startswith("torque") and "joint side" in heading
+    assert "motor 0.100 N·m x 10:1 (0-2), 0.100 N·m / 5.00 mm (3)" in heading
+    assert "+0.2200 N·m" in torque_line(text, 0) and "22% of 1.00 N·m" in torque_line(text, 0)
+    summary = format_summary(SPBS)
+    assert (
+        "joint 0 torque: +0.2200 N*m = 22% of its joint-side limit 1.00 N*m "
+        "(motor limit 0.100 N*m x 10:1)"
+    ) in summary
+    assert "22% of 1.000" not in summary and "22% of 1.000" not in text
+
+
+def test_a_prismatic_joint_is_shown_in_newtons() -> None:
+    row = torque_line(text_of(SPBS), 3)
+    assert "+20.0000 N " in row and "100% of 20.0 N AT LIMIT" in row and "N·m" not in row
+    summary = format_summary(SPBS)
+    assert (
+        "joint 3 force: +20.0000 N = 100% of its joint-side limit 20.0 N "
+        "(motor limit 0.100 N*m / 5.00 mm), at the limit"
+    ) in summary
+
+
+def test_without_per_joint_units_every_joint_is_in_newton_metres() -> None:
+    text = text_of(SNAP)
+    assert all("N·m" in torque_line(text, j) for j in range(4))
+    assert "limit = motor limit x transmission" in line_with(text, "torque")
+    one = with_joints(SNAP, motor_torque_limits=(0.03,) * 4)  # direct-ish: 10:1 everywhere
+    assert "limit = motor 0.0300 N·m x 10:1" in line_with(text_of(one), "torque")
+    assert "joint 3 torque: +0.3000 N*m" in format_summary(SNAP)
+
+
+def test_frame_with_per_joint_fields_fits_80_columns() -> None:
+    text = text_of(SPBS, width=200)
+    assert max(len(line.rstrip()) for line in text.splitlines()) <= 80

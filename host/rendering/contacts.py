@@ -1,10 +1,10 @@
 """Rigid contacts: a plane wall (half-space or thin plate), a sphere and a box, each rendered
 through a god-object proxy (Zilles and Salisbury 1995) as a passive spring-damper.
 
-Seed 000, sections 4.1 and 4.3: the virtual wall is a spring with damping (stiff contact about
-1000 N/m). Seed 002, "Virtual environment simulation": rigid constraints are a passive
-spring-damper with predictor-corrector force discretisation (Ellis et al. 1996) and
-reset-integrator dry friction (``host.rendering.friction``).
+SPBS paper, sections 4.1 and 4.3: the virtual wall is a spring with damping (stiff contact
+about 1000 N/m). Planar-environment paper, "Virtual environment simulation": rigid constraints
+are a passive spring-damper with predictor-corrector force discretisation (Ellis et al. 1996)
+and reset-integrator dry friction (``host.rendering.friction``).
 
 The proxy is a point that stays on the object's surface while the tool is inside: it enters
 where the tool's path first crosses the surface (so a tool that jumps past a thin object in one
@@ -17,18 +17,18 @@ force is
 so damping acts only in contact and never pulls the tool into the surface. ``b_eff = b``, plus
 ``k dt / 2`` with ``predictor_corrector = true``: the spring is evaluated at the position
 predicted half a period ahead, ``x + v dt / 2``, the mid-point of the zero-order hold the force
-is applied over (ASSUMED reading of Ellis et al.: the seed names the method, not the formula).
+is applied over (ASSUMED reading of Ellis et al.: the paper names the method, not the formula).
 The stability guard counts that term as virtual damping.
 
 A tool found inside an object on the first cycle (or after ``reset``) feels nothing from it
 until it has come out: no force step when a run starts with the tool where an object is (e.g.
-HIPHAD's home (0.1, 0.1, 0.1) m lies inside the seed-000 wall's half-space), in the spirit of
-docs/design.md, "Safety"'s "leaving the fault never produces a torque step".
+HIPHAD's home (0.1, 0.1, 0.1) m lies inside the shipped wall's half-space), in the spirit of
+the box's own rule that leaving a fault never produces a torque step.
 
 Objects are in the scene's frame; boxes are axis-aligned. All three work in 2-D too (a line
 wall, a disc, a rectangle): inside, the arithmetic is on unpacked 3-vectors (a 2-D tip is
 padded with z = 0 and a 2-D box reaches from z = -inf to +inf), three to four times faster than
-loops over tuples (docs/design.md, "Performance").
+loops over tuples on the hot path.
 """
 
 from __future__ import annotations
@@ -202,6 +202,7 @@ class PlaneWall(_Contact):
     """A plane wall; the proxy is the tool's projection onto the face it entered through."""
 
     type_name = "plane"
+    params_type = PlaneParams
 
     def __init__(self, params: PlaneParams, dim: int, name: str = "plane") -> None:
         if len(params.point_m) != dim:
@@ -357,6 +358,7 @@ class SphereContact(_ProxyContact):
     """A solid sphere (disc in 2-D) behind a proxy."""
 
     type_name = "sphere"
+    params_type = SphereParams
 
     def __init__(self, params: SphereParams, dim: int, name: str = "sphere") -> None:
         if len(params.center_m) != dim:
@@ -409,6 +411,7 @@ class BoxContact(_ProxyContact):
     normal turns round the edge (a rounded edge of zero radius)."""
 
     type_name = "box"
+    params_type = BoxParams
 
     def __init__(self, params: BoxParams, dim: int, name: str = "box") -> None:
         if len(params.min_m) != dim:

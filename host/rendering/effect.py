@@ -4,9 +4,10 @@ An effect maps the tool tip's position ``x`` (m) and velocity ``v`` (m/s), tuple
 floats in the scene's dimension, and the cycle period ``dt`` (s) to a force on the tool (N).
 The forces of all effects of a scene add up (planar-robot report, section II.G, eq. (10)).
 
-Each effect also states the largest stiffness K (N/m) and the largest virtual damping |B|
+Each effect may also state the largest stiffness K (N/m) and the largest virtual damping |B|
 (N s/m) it can present to the tool, which the stability guard checks against the loop rate
-(``host.rendering.stability``).
+(``host.rendering.stability``); one that states neither is not judged, and the guard says so.
+What a user's own effect must provide to be named in a scene file: ``host.rendering.registry``.
 """
 
 from __future__ import annotations
@@ -21,13 +22,17 @@ from host.rendering.params import Vector, require_finite_vector, require_positiv
 
 
 class Effect(ABC):
-    """Base class of every effect. Subclasses set ``type_name`` and ``dims`` and implement
-    ``force``; state (a proxy, a friction integrator) is cleared by ``reset``."""
+    """Base class of every effect. Subclasses implement ``force``, and to be built from a
+    scene file set ``params_type`` and take ``(params, dim, name)``; state (a proxy, a
+    friction integrator) is cleared by ``reset``. The stability guard reads
+    ``stiffness_n_per_m`` and ``damping_ns_per_m`` (None: not declared)."""
 
-    #: the ``type`` key of the effect's table in a scene file
+    #: the ``type`` key of the effect's table in a scene file (set when built from one)
     type_name: ClassVar[str] = ""
     #: the scene dimensions the effect can live in
     dims: ClassVar[tuple[int, ...]] = (2, 3)
+    #: the dataclass of the effect's parameters: its fields are the scene file's keys
+    params_type: ClassVar[type | None] = None
 
     def __init__(self, name: str, dim: int) -> None:
         if dim not in self.dims:
@@ -49,20 +54,25 @@ class Effect(ABC):
         """Forget the motion history (proxy, friction state). Stateless effects do nothing."""
 
     @property
-    @abstractmethod
-    def stiffness_n_per_m(self) -> float:
-        """The largest stiffness K (N/m) the effect can present to the tool."""
+    def stiffness_n_per_m(self) -> float | None:
+        """The largest stiffness K (N/m) the effect can present to the tool; None (the
+        default) when the effect does not say, and the stability guard cannot judge it
+        unless it declares ``damping_ns_per_m``."""
+        return None
 
     @property
-    def damping_ns_per_m(self) -> float:
+    def damping_ns_per_m(self) -> float | None:
         """The largest magnitude |B| (N s/m) of the effect's virtual damping (a negative,
-        assisting damping counts by its magnitude)."""
-        return 0.0
+        assisting damping counts by its magnitude); None (the default) when the effect does
+        not say. An effect that declares only its stiffness is judged with |B| = 0."""
+        return None
 
     def virtual_damping_ns_per_m(self, period_s: float) -> float:
         """|B| the stability guard must count at cycle period ``period_s`` (the predictor-
-        corrector contacts add their K T / 2 here)."""
-        return self.damping_ns_per_m
+        corrector contacts add their K T / 2 here); by default ``damping_ns_per_m`` (0 if
+        not declared)."""
+        b = self.damping_ns_per_m
+        return 0.0 if b is None else b
 
     def __repr__(self) -> str:
         return f"{type(self).__name__}(name={self.name!r}, dim={self.dim})"

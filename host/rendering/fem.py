@@ -5,7 +5,7 @@ Load time (numpy): a rectangular block of width W and height H, clamped along it
 meshed with linear (constant-strain) triangles, four per grid cell round a centre node, so the
 mesh is symmetric; plane stress with Young's modulus E, Poisson's ratio nu and thickness t.
 The element matrices are assembled into K (2n x 2n) and the fixed base removed; the interior
-nodes are condensed out (static condensation, the Schur complement), leaving the seed's
+nodes are condensed out (static condensation, the Schur complement), leaving the paper's
 K' (2s x 2s) over the s free boundary nodes (top and sides), whose inverse, the compliance
 C = K'^-1, holds every "fundamental solution arising from a single contact point displacement".
 
@@ -266,6 +266,7 @@ class FemBlock(Effect):
     """The deformable block of the planar-environment paper as an effect (2-D scenes)."""
 
     type_name = "fem_block"
+    params_type = FemBlockParams
     dims = (2,)
 
     def __init__(self, params: FemBlockParams, dim: int = 2, name: str = "fem_block") -> None:

@@ -78,9 +78,10 @@ class SpringParams:
 
 
 class Spring(Effect):
-    """Seed 004 eq. (7), with a damper."""
+    """The planar-robot report's eq. (7), with a damper."""
 
     type_name = "spring"
+    params_type = SpringParams
 
     def __init__(self, params: SpringParams, dim: int, name: str = "spring") -> None:
         if len(params.anchor_m) != dim:
@@ -117,7 +118,7 @@ class Spring(Effect):
 
 @dataclass(frozen=True, slots=True)
 class DampingAreaParams:
-    """Seed 004 eq. (8): ``k_damping > 0`` hinders, ``< 0`` assists."""
+    """The planar-robot report's eq. (8): ``k_damping > 0`` hinders, ``< 0`` assists."""
 
     k_damping_ns_per_m: float  # k_damping (N s/m), signed
     region: Region | None = None
@@ -128,6 +129,7 @@ class DampingAreaParams:
 
 class DampingArea(Effect):
     type_name = "damping_area"
+    params_type = DampingAreaParams
 
     def __init__(self, params: DampingAreaParams, dim: int, name: str = "damping_area") -> None:
         super().__init__(name, dim)
@@ -167,6 +169,7 @@ class FacilitatingAreaParams:
 
 class FacilitatingArea(Effect):
     type_name = "facilitating_area"
+    params_type = FacilitatingAreaParams
 
     def __init__(
         self, params: FacilitatingAreaParams, dim: int, name: str = "facilitating_area"

@@ -1,5 +1,5 @@
-"""Dry friction by the reset-integrator model of Haessig and Friedland (1991), cited by seed
-002 ("Virtual environment simulation") for its rigid contacts.
+"""Dry friction by the reset-integrator model of Haessig and Friedland (1991), cited by the
+planar-environment paper ("Virtual environment simulation") for its rigid contacts.
 
 The model keeps an integrator state ``p`` (m), a bristle deflection that integrates the
 sliding velocity while it is small and stops integrating ("resets") at a limit ``p0``:
@@ -91,6 +91,7 @@ class DryFriction(Effect):
     the region forgets the deflection."""
 
     type_name = "friction"
+    params_type = DryFrictionParams
 
     def __init__(self, params: DryFrictionParams, dim: int, name: str = "friction") -> None:
         super().__init__(name, dim)

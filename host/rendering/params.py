@@ -140,6 +140,45 @@ def _read(tp: Any, key: str, raw: Any, dim: int, base_dir: Path | None) -> Any:
     raise TypeError(f"parameter {key}: no reader for annotation {_type_name(tp)}")
 
 
+def _readable(tp: Any, seen: set[type]) -> bool:
+    """Whether ``_read`` has a reader for the annotation ``tp`` (mirrors its branches)."""
+    origin = typing.get_origin(tp)
+    if origin in (types.UnionType, typing.Union):
+        inner = [a for a in typing.get_args(tp) if a is not type(None)]
+        return len(inner) == 1 and _readable(inner[0], seen)
+    if tp in (float, int, bool, str, Path) or tp in (Vector, Matrix, Grid):
+        return True
+    if dataclasses.is_dataclass(tp):
+        if tp in seen:
+            return True
+        seen.add(tp)
+        return not _unreadable(tp, seen)
+    if origin is tuple:
+        args = typing.get_args(tp)
+        if len(args) == 2 and args[1] is Ellipsis and dataclasses.is_dataclass(args[0]):
+            return _readable(args[0], seen)
+        return bool(args) and all(a is int for a in args)
+    return False
+
+
+def _unreadable(cls: type, seen: set[type]) -> list[str]:
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception as exc:  # a forward reference that does not resolve, a typo
+        return [f"its annotations cannot be resolved ({type(exc).__name__}: {exc})"]
+    return [
+        f"{f.name}: {_type_name(hints[f.name])}"
+        for f in dataclasses.fields(cls)
+        if not _readable(hints[f.name], seen)
+    ]
+
+
+def unreadable_fields(cls: type) -> list[str]:
+    """The fields of the parameter dataclass ``cls`` (nested ones included) whose annotation
+    no scene-file reader handles, as ``"name: annotation"``; empty when all can be read."""
+    return _unreadable(cls, set())
+
+
 def build(cls: type, table: dict[str, Any], *, dim: int, base_dir: Path | None, prefix: str = ""):
     """An instance of the parameter dataclass ``cls`` from a TOML table.
 

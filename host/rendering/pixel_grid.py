@@ -1,13 +1,11 @@
 """The pixel-grid environment of the planar-robot report (sections II.G and III.F, and its
-environment
-editor): the planar workspace cut into square pixels (1 mm in the seed), each holding a
-channel vector of length 6, looked up once per cycle at the tool's pixel; the forces of the
-effects stored there add up (eq. (10)).
+environment editor): the planar workspace cut into square pixels (1 mm in the report), each
+holding a channel vector of length 6, looked up once per cycle at the tool's pixel; the forces
+of the effects stored there add up (eq. (10)).
 
-Channels (planar-robot report, III.F: "one element stores the type of information, two elements
-store the
-forces at each position, one element stores the damping coefficient, and the last two store
-the direction vector for the facilitating areas"):
+Channels (planar-robot report, III.F: "one element stores the type of information, two
+elements store the forces at each position, one element stores the damping coefficient, and
+the last two store the direction vector for the facilitating areas"):
 
     0  type: a ``PixelType`` code (0 free space, 1 spring, 2 damping area, 3 facilitating area,
        4 rigid wall, 5 rough wall); the last area drawn over a pixel names it
@@ -20,7 +18,7 @@ the direction vector for the facilitating areas"):
 Per cycle: ``f = (c1, c2) - c3 v + |d . v| d / |d|`` at the pixel under the tool; outside the
 grid the force is zero (free space).
 
-Axes: the seed's tensor is 300 x 600 x 6 for the 300 x 600 mm box round the planar robot's
+Axes: the report's tensor is 300 x 600 x 6 for the 300 x 600 mm box round the planar robot's
 half-disc workspace (x from 0 to 0.3 m, y from -0.3 to 0.3 m in ``devices/planar3``'s
 frame), so axis 0 runs along x and axis 1 along y: the array has shape (NX, NY, 6) and pixel
 (i, j) covers x in [x0 + i p, x0 + (i + 1) p), y in [y0 + j p, y0 + (j + 1) p).
@@ -83,7 +81,7 @@ CH_DX = 4
 CH_DY = 5
 N_CHANNELS = 6
 
-#: the seed's grid: 300 x 600 pixels of 1 mm, the box x in [0, 0.3] m, y in [-0.3, 0.3] m
+#: the report's grid: 300 x 600 pixels of 1 mm, the box x in [0, 0.3] m, y in [-0.3, 0.3] m
 SEED_SIZE = (300, 600)
 SEED_PIXEL_M = 0.001
 SEED_ORIGIN_M = (0.0, -0.3)
@@ -201,7 +199,7 @@ class PixelGridParams:
 
     origin_m: Vector = SEED_ORIGIN_M  # corner of pixel (0, 0): smallest x and y (m)
     pixel_m: float = SEED_PIXEL_M  # pixel side (m)
-    size: tuple[int, int] | None = None  # (NX, NY) of an empty grid; default the seed's
+    size: tuple[int, int] | None = None  # (NX, NY) of an empty grid; default the report's
     file: Path | None = None  # a .npy array of shape (NX, NY, 6), relative to the scene file
     cells: Grid | None = None  # a small grid written inline: NX x NY x 6 numbers
     seed: int = 0  # seed of the rough walls' random draws
@@ -332,9 +330,10 @@ def rasterise(params: PixelGridParams) -> tuple[np.ndarray, float]:
 
 
 class PixelGrid(Effect):
-    """Seed 004's environment tensor, looked up at the tool's pixel each cycle."""
+    """The planar-robot report's environment tensor, looked up at the tool's pixel each cycle."""
 
     type_name = "pixel_grid"
+    params_type = PixelGridParams
     dims = (2,)
 
     def __init__(self, params: PixelGridParams, dim: int = 2, name: str = "pixel_grid") -> None:
@@ -345,7 +344,7 @@ class PixelGrid(Effect):
         self._nx, self._ny = data.shape[0], data.shape[1]
         self._x0, self._y0 = params.origin_m
         self._inv_pixel = 1.0 / params.pixel_m
-        # flat doubles: indexing returns a Python float fast (the seed found plain lists
+        # flat doubles: indexing returns a Python float fast (the report found plain lists
         # faster than numpy for single-element access)
         self._cells = array("d", np.ascontiguousarray(data, dtype=np.float64).tobytes())
         self._bmax = float(

@@ -4,7 +4,7 @@ very high stiffness; "for the rough walls, when moving along the edge, random st
 random thickness were used to simulate tactile perception".
 
 The wall is a half-space behind the plane through ``point_m`` with outward unit ``normal``.
-Along the surface it is cut into square cells of side ``cell_m`` (1 mm, the seed's pixel, by
+Along the surface it is cut into square cells of side ``cell_m`` (1 mm, the report's pixel, by
 default); cell i has its own stiffness ``k_i``, uniform in [``stiffness_min_n_per_m``,
 ``stiffness_max_n_per_m``], and its own thickness: its surface stands ``h_i`` out of the base
 plane, uniform in [0, ``roughness_m``]. The draws come from ``numpy.random.default_rng(seed)``
@@ -72,6 +72,7 @@ class RoughWallParams:
 
 class RoughWall(Effect):
     type_name = "rough_wall"
+    params_type = RoughWallParams
 
     def __init__(self, params: RoughWallParams, dim: int, name: str = "rough_wall") -> None:
         if len(params.point_m) != dim:

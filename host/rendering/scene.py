@@ -1,5 +1,5 @@
-"""Scenes: a named list of effects read from TOML, whose forces add up (docs/design.md,
-"Scenes and rendering"; the planar-robot report, eq. (10)).
+"""Scenes: named lists of effects whose forces add up (the planar-robot report, eq. (10)),
+read from TOML or built in Python; ``as_scene`` turns whatever a user passes into one.
 
 A scene file::
 
@@ -8,78 +8,59 @@ A scene file::
     dim = 3                  # 2 or 3: the tip's dimension (optional if the caller gives one)
     max_force_n = 5.0        # optional: saturate the summed force to this norm (N)
 
-    [[effects]]
-    type = "plane"           # one of EFFECT_TYPES
+    [[effects]]              # at least one
+    type = "plane"           # a registered effect type (host.rendering.registry)
     name = "wall"            # optional, default the type
     point_m = [0.0, 0.0, 0.020]
     ...                      # the effect's parameters: its parameter dataclass's fields
 
-Shipped scenes live in ``host/scenes/NAME.toml``; ``load_scene`` takes such a name or the path
-of a .toml file. Every problem raises SceneError naming the file, the effect and the key.
+Shipped scenes are ``available_scenes()`` (the ``host/scenes`` folder of the installed
+package); ``load_scene`` takes such a name or the path of a .toml file. Every problem raises
+SceneError naming the file, the effect and the key.
 
 Per cycle the control loop calls ``scene.force(tip, velocity, dt)``: plain-float tuples in,
 the summed force out, saturated (direction kept) to ``max_force_n`` and zero if anything came
-out non-finite; the last force is kept in ``scene.last_force``.
+out non-finite; the last force is kept in ``scene.last_force``. What the loop needs of a scene
+is only ``name``, ``dim`` and ``force`` (``SceneLike``).
 """
 
 from __future__ import annotations
 
 import math
+import os
 import tomllib
-from collections.abc import Iterable, Sequence
+from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
-from host.rendering.contacts import (
-    BoxContact,
-    BoxParams,
-    PlaneParams,
-    PlaneWall,
-    SphereContact,
-    SphereParams,
-)
 from host.rendering.effect import Effect
 from host.rendering.errors import ParamError, SceneError
-from host.rendering.fem import FemBlock, FemBlockParams
-from host.rendering.fields import (
-    DampingArea,
-    DampingAreaParams,
-    FacilitatingArea,
-    FacilitatingAreaParams,
-    Spring,
-    SpringParams,
-)
-from host.rendering.friction import DryFriction, DryFrictionParams
 from host.rendering.params import Vector, build
-from host.rendering.pixel_grid import PixelGrid, PixelGridParams
-from host.rendering.rough import RoughWall, RoughWallParams
+from host.rendering.registry import available_effect_types, lookup_effect
 from host.rendering.vec import saturate
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = "wall"
 
-#: ``type`` key -> (effect class, parameter dataclass)
-EFFECT_TYPES: dict[str, tuple[type[Effect], type]] = {
-    "plane": (PlaneWall, PlaneParams),
-    # the planar-robot report: a rigid wall is "a spring with a very high stiffness", i.e. a plane
-    # wall
-    "rigid_wall": (PlaneWall, PlaneParams),
-    "sphere": (SphereContact, SphereParams),
-    "box": (BoxContact, BoxParams),
-    "spring": (Spring, SpringParams),
-    "damping_area": (DampingArea, DampingAreaParams),
-    "facilitating_area": (FacilitatingArea, FacilitatingAreaParams),
-    "rough_wall": (RoughWall, RoughWallParams),
-    "friction": (DryFriction, DryFrictionParams),
-    "pixel_grid": (PixelGrid, PixelGridParams),
-    "fem_block": (FemBlock, FemBlockParams),
-}
-
 _SCENE_KEYS = ("name", "description", "dim", "max_force_n", "effects")
 
 
+class SceneLike(Protocol):
+    """What the control loop needs of a scene: ``Scene``, ``FunctionScene``, or any object
+    with these."""
+
+    name: str
+    dim: int
+
+    def force(self, x: Sequence[float], v: Sequence[float], dt: float) -> Sequence[float]: ...
+
+
 class Scene:
-    """Effects whose forces add up, in a 2-D or 3-D tip space."""
+    """Effects whose forces add up, in a 2-D or 3-D tip space.
+
+    An empty list of effects is allowed here (free space: the force is always zero, which is
+    what a transparency or loop-rate measurement wants); a scene file must name at least one.
+    """
 
     def __init__(
         self,
@@ -94,7 +75,11 @@ class Scene:
         if dim not in (2, 3):
             raise SceneError(f"scene {name!r}: dim must be 2 or 3, got {dim!r}")
         self.effects: tuple[Effect, ...] = tuple(effects)
-        for e in self.effects:
+        for i, e in enumerate(self.effects):
+            if not isinstance(e, Effect):
+                raise SceneError(
+                    f"scene {name!r}: effects[{i}] is a {type(e).__name__}, not an Effect"
+                )
             if e.dim != dim:
                 raise SceneError(f"scene {name!r}: effect {e.name!r} is {e.dim}-D, scene {dim}-D")
         if max_force_n is not None and not (max_force_n > 0.0):
@@ -164,26 +149,33 @@ def scene_path(name_or_path: str | Path) -> Path:
     return shipped
 
 
+def _types_hint() -> str:
+    return (
+        f"types: {', '.join(available_effect_types())} (add your own with register_effect "
+        "or a 'hapticnet.effects' entry point)"
+    )
+
+
 def build_effect(
     table: dict[str, Any], dim: int, *, base_dir: Path | None = None, index: int = 0
 ) -> Effect:
-    """One effect from its table (``type``, optional ``name``, parameters). ParamError and
-    SceneError messages name the effect and the key; the loader adds the file."""
+    """One effect from its table (``type``, optional ``name``, parameters): the type is looked
+    up in the registry (built-ins, ``register_effect``, then the ``hapticnet.effects`` entry
+    points) and built as ``cls(params, dim, name)`` with ``params`` read into the class's
+    ``params_type``. ParamError and SceneError messages name the effect and the key; the
+    loader adds the file."""
     where = f"effects[{index}]"
     kind = table.get("type")
     if not isinstance(kind, str):
-        raise SceneError(
-            f"{where}: key 'type': missing or not a string; types: {', '.join(EFFECT_TYPES)}"
-        )
+        raise SceneError(f"{where}: key 'type': missing or not a string; {_types_hint()}")
     name = table.get("name", kind)
     where = f"effects[{index}] (type {kind!r}, name {name!r})"
     if not isinstance(name, str):
         raise SceneError(f"{where}: key 'name': must be a string, got {name!r}")
-    if kind not in EFFECT_TYPES:
-        raise SceneError(
-            f"{where}: key 'type': unknown effect type {kind!r}; types: {', '.join(EFFECT_TYPES)}"
-        )
-    cls, params_cls = EFFECT_TYPES[kind]
+    entry = lookup_effect(kind)
+    if entry is None:
+        raise SceneError(f"{where}: key 'type': unknown effect type {kind!r}; {_types_hint()}")
+    cls, params_cls = entry
     if dim not in cls.dims:
         raise SceneError(
             f"{where}: key 'type': a {kind} effect needs a "
@@ -195,6 +187,11 @@ def build_effect(
         effect = cls(params, dim, name)
     except ParamError as exc:
         raise SceneError(f"{where}: key {exc.key!r}: {exc.problem}") from None
+    if not isinstance(effect, Effect) or effect.dim != dim:
+        raise SceneError(
+            f"{where}: {cls.__qualname__}(params, {dim}, {name!r}) did not build a {dim}-D "
+            "Effect; its __init__ must call super().__init__(name, dim)"
+        )
     effect.type_name = kind  # an alias (rigid_wall) reports itself as written
     return effect
 
@@ -226,6 +223,19 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE, dim: int | None = None)
     file_dim = doc.get("dim")
     if file_dim is not None and (isinstance(file_dim, bool) or file_dim not in (2, 3)):
         raise SceneError(f"{path}: key 'dim': must be 2 or 3, got {file_dim!r}")
+    max_force = doc.get("max_force_n")
+    if max_force is not None and (
+        isinstance(max_force, bool) or not isinstance(max_force, int | float) or not max_force > 0.0
+    ):
+        raise SceneError(f"{path}: key 'max_force_n': must be a number > 0 N, got {max_force!r}")
+    tables = doc.get("effects", [])
+    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
+        raise SceneError(f"{path}: key 'effects': must be an array of tables ([[effects]])")
+    if not tables:
+        raise SceneError(
+            f"{path}: no effects: a scene file needs at least one [[effects]] table "
+            f"with a 'type' ({_types_hint()})"
+        )
     if dim is not None and dim not in (2, 3):
         raise SceneError(f"{path}: the device's dimension must be 2 or 3, got {dim!r}")
     if file_dim is not None and dim is not None and file_dim != dim:
@@ -235,14 +245,6 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE, dim: int | None = None)
     scene_dim = file_dim if file_dim is not None else dim
     if scene_dim is None:
         raise SceneError(f"{path}: key 'dim': missing (give it in the file or load with dim=)")
-    max_force = doc.get("max_force_n")
-    if max_force is not None and (
-        isinstance(max_force, bool) or not isinstance(max_force, int | float) or not max_force > 0.0
-    ):
-        raise SceneError(f"{path}: key 'max_force_n': must be a number > 0 N, got {max_force!r}")
-    tables = doc.get("effects", [])
-    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
-        raise SceneError(f"{path}: key 'effects': must be an array of tables ([[effects]])")
     effects = []
     for i, table in enumerate(tables):
         try:
@@ -256,4 +258,112 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE, dim: int | None = None)
         description=description,
         max_force_n=None if max_force is None else float(max_force),
         source=path,
+    )
+
+
+class FunctionScene:
+    """A callable ``force(x, v, dt) -> dim floats`` as a scene. ``force`` is the callable
+    itself, so a cycle costs nothing more than the call; its output is passed on unchanged
+    (the control loop checks its length and that it is finite, and zeroes the command
+    otherwise). The stability guard cannot see inside a function: give
+    ``stiffness_n_per_m`` and ``damping_ns_per_m`` (the largest K and |B| it presents) to have
+    it judged, otherwise the guard's report names it as not checked."""
+
+    type_name = "function"
+
+    def __init__(
+        self,
+        force: Callable[[Sequence[float], Sequence[float], float], Sequence[float]],
+        dim: int,
+        name: str | None = None,
+        *,
+        stiffness_n_per_m: float | None = None,
+        damping_ns_per_m: float | None = None,
+    ) -> None:
+        if not callable(force):
+            raise SceneError(f"a function scene needs a callable, got {type(force).__name__}")
+        if dim not in (2, 3) or isinstance(dim, bool):
+            raise SceneError(f"scene dim must be 2 or 3, got {dim!r}")
+        self.name = name if name is not None else _callable_name(force)
+        self.dim = dim
+        self.force = force
+        self.description = ""
+        self.source: Path | None = None
+        self.stiffness_n_per_m = stiffness_n_per_m
+        self.damping_ns_per_m = damping_ns_per_m
+
+    def reset(self) -> None:
+        """Nothing to forget: the callable keeps its own state, if any."""
+
+    def __repr__(self) -> str:
+        return f"FunctionScene({self.name!r}, dim={self.dim})"
+
+
+def _callable_name(fn: object) -> str:
+    name = getattr(fn, "__name__", None)
+    if isinstance(name, str) and name:
+        return name
+    return type(fn).__name__
+
+
+def _describe(spec: object) -> str:
+    text = repr(spec)
+    if len(text) > 60:
+        text = text[:57] + "..."
+    return f"{type(spec).__name__} {text}"
+
+
+def _check_dim(dim: object) -> int:
+    if isinstance(dim, bool) or dim not in (2, 3):
+        raise SceneError(f"the device's tip dimension must be 2 or 3, got {dim!r}")
+    return dim  # type: ignore[return-value]
+
+
+def as_scene(spec: object, dim: int) -> SceneLike:
+    """The scene ``spec`` stands for, for a device whose tip moves in ``dim`` (2 or 3) D.
+
+    ``spec`` may be a ``Scene`` (or any object with ``name``, ``dim`` and ``force(x, v, dt)``,
+    returned as it is), one ``Effect``, a list or tuple of effects (their forces add up; an
+    empty one is free space), a shipped scene name or a .toml path (``load_scene``), or a
+    callable ``force(x, v, dt)`` returning ``dim`` floats (a ``FunctionScene`` named after
+    it). Its dimension must be ``dim``. Anything else raises SceneError naming its type.
+    """
+    dim = _check_dim(dim)
+    if isinstance(spec, Effect):
+        if spec.dim != dim:
+            raise SceneError(
+                f"effect {spec.name!r} is {spec.dim}-D but the device's tip is {dim}-D"
+            )
+        return Scene(spec.name, dim, [spec])
+    if isinstance(spec, list | tuple):
+        for i, e in enumerate(spec):
+            if not isinstance(e, Effect):
+                raise SceneError(
+                    f"effects[{i}] is a {_describe(e)}, not an Effect; a list given as a "
+                    "scene must hold Effect instances"
+                )
+            if e.dim != dim:
+                raise SceneError(
+                    f"effects[{i}] {e.name!r} is {e.dim}-D but the device's tip is {dim}-D"
+                )
+        return Scene("+".join(e.name for e in spec) or "free space", dim, spec)
+    if isinstance(spec, str | os.PathLike):
+        return load_scene(spec, dim=dim)
+    if isinstance(spec, type):
+        hint = (
+            f"pass an instance, {spec.__name__}(params, dim, name)"
+            if issubclass(spec, Effect)
+            else "pass an instance or a function"
+        )
+        raise SceneError(f"cannot make a scene of the class {spec.__qualname__}: {hint}")
+    force = getattr(spec, "force", None)
+    if callable(force) and hasattr(spec, "dim") and hasattr(spec, "name"):
+        if spec.dim != dim:
+            raise SceneError(f"scene {spec.name!r} is {spec.dim}-D but the device's tip is {dim}-D")
+        return spec  # a Scene, a FunctionScene, or the user's own scene object
+    if callable(spec):
+        return FunctionScene(spec, dim)
+    raise SceneError(
+        f"cannot make a scene of {_describe(spec)}: give a Scene, an Effect, a list of "
+        "effects, a scene name or .toml path, or a function force(x, v, dt)"
     )

@@ -1,8 +1,7 @@
 """Set-up helpers for 2- and 3-vectors as plain-float tuples (unit normals, tangent bases).
 
-The per-cycle code inlines its arithmetic instead (docs/design.md, "Performance": plain floats beat
-numpy on
-3-vectors by a wide margin, and unpacked arithmetic beats loops over tuples).
+The per-cycle code inlines its arithmetic instead: on 3-vectors plain floats beat numpy by a
+wide margin, and unpacked arithmetic beats loops over tuples.
 """
 
 from __future__ import annotations

@@ -8,7 +8,8 @@ from pathlib import Path
 import pytest
 
 from host.rendering.errors import SceneError
-from host.rendering.scene import EFFECT_TYPES, available_scenes, load_scene
+from host.rendering.registry import BUILTIN_EFFECT_TYPES
+from host.rendering.scene import available_scenes, load_scene
 
 SHIPPED = {
     "wall": 3,
@@ -41,7 +42,7 @@ def test_default_scene_is_the_wall():
 
 def test_every_effect_type_is_used_by_a_shipped_scene():
     used = {e.type_name for n in SHIPPED for e in load_scene(n).effects}
-    assert used == set(EFFECT_TYPES)
+    assert used == set(BUILTIN_EFFECT_TYPES)
 
 
 def write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
@@ -169,3 +170,23 @@ def test_unknown_scene_names_and_scene_keys(tmp_path):
     assert "key 'max_force_n'" in error(path)
     path = write(tmp_path, "dim = 4\n")
     assert "key 'dim'" in error(path)
+
+
+@pytest.mark.parametrize(
+    "body",
+    ["", "# nothing yet\n", 'name = "bare"\ndim = 3\n', "dim = 2\neffects = []\n"],
+)
+def test_a_scene_file_without_effects_is_refused_naming_the_file(tmp_path, body):
+    path = write(tmp_path, body, "bare.toml")
+    text = error(path, dim=3)
+    assert text.startswith(f"{path}: no effects") and "[[effects]]" in text and "plane" in text
+    assert "\n" not in text
+
+
+def test_a_scene_built_in_python_may_be_empty_free_space():
+    from host.rendering.scene import Scene
+
+    free = Scene("free", 3, [])
+    assert free.force((0.1, 0.2, 0.3), (1.0, 0.0, 0.0), 1e-3) == (0.0, 0.0, 0.0)
+    with pytest.raises(SceneError, match=r"effects\[0\] is a str, not an Effect"):
+        Scene("bad", 3, ["wall"])
