@@ -40,6 +40,7 @@ from das_emulator.plant.operator import DEFAULT_OPERATOR, Operator, make_operato
 from das_emulator.plant.params import PlantParams, load_plant_params
 from devices.base import DeviceModel
 from devices.registry import DEFAULT_DEVICE, load_device
+from protocol.errors import ConfigurationError
 
 #: motor channels of the box (DAC channels, amplifiers, decoders)
 BOARD_CHANNELS = DECODER_CHANNELS
@@ -58,11 +59,13 @@ class BoardConfig:
 
     def __post_init__(self) -> None:
         if self.dac.channels != BOARD_CHANNELS:
-            raise ValueError(f"the box has {BOARD_CHANNELS} DAC channels, got {self.dac.channels}")
+            raise ConfigurationError(
+                f"the box has {BOARD_CHANNELS} DAC channels, got {self.dac.channels}"
+            )
         if len(self.adc.current_monitor_channels) != BOARD_CHANNELS:
-            raise ValueError(f"the ADC map needs {BOARD_CHANNELS} current-monitor channels")
+            raise ConfigurationError(f"the ADC map needs {BOARD_CHANNELS} current-monitor channels")
         if not math.isfinite(self.gripper_v):
-            raise ValueError(f"gripper voltage must be finite, got {self.gripper_v}")
+            raise ConfigurationError(f"gripper voltage must be finite, got {self.gripper_v}")
 
 
 class Board:
@@ -83,7 +86,7 @@ class Board:
         )
         dev = self.device
         if not 1 <= dev.n_joints <= BOARD_CHANNELS:
-            raise ValueError(
+            raise ConfigurationError(
                 f"device {dev.name!r} has {dev.n_joints} joints; the box drives 1..{BOARD_CHANNELS}"
             )
         self.config = config if config is not None else BoardConfig()
@@ -93,7 +96,9 @@ class Board:
             if isinstance(plant_params, PlantParams)
             else load_plant_params(dev, plant_params)
         )
-        self.operator = make_operator(operator, dev.task_dim, params.wall_push)
+        self.operator = make_operator(
+            operator, dev.task_dim, params.wall_push, device=dev.params.get("name", dev.name)
+        )
         self.plant = Plant(dev, params, self.operator, initial_joints=initial_joints)
         self.plant.hold_operator()
         self._n = dev.n_joints
@@ -132,6 +137,14 @@ class Board:
     ) -> Board:
         """The same as the constructor (kept for symmetry with the other factories)."""
         return cls(device, operator, **kwargs)
+
+    @property
+    def device_name(self) -> str | None:
+        """The device's name as its parameter table gives it (for a user's TOML file, that
+        file's ``name``, else its stem), or the model's registry name; what the box reports in
+        ``hello_reply``."""
+        name = self.device.params.get("name", self.device.name)
+        return str(name) if name else None
 
     # ---- time ---------------------------------------------------------------------------
 
@@ -238,14 +251,14 @@ class Board:
         return tuple(a.current_limit_a for a in self.amplifiers)
 
     def set_current_limits(self, limits_a: Sequence[float]) -> None:
-        """One limit per channel (A), each 0..the amplifier's peak rating; ValueError (and
-        nothing changed) otherwise."""
+        """One limit per channel (A), each 0..the amplifier's peak rating;
+        ``ConfigurationError`` (and nothing changed) otherwise."""
         if len(limits_a) != BOARD_CHANNELS:
-            raise ValueError(f"need {BOARD_CHANNELS} current limits, got {len(limits_a)}")
+            raise ConfigurationError(f"need {BOARD_CHANNELS} current limits, got {len(limits_a)}")
         for ch, (a, limit) in enumerate(zip(self.amplifiers, limits_a, strict=True)):
             peak = a.rating.peak_current_a
             if not isinstance(limit, int | float) or not 0.0 <= limit <= peak:
-                raise ValueError(
+                raise ConfigurationError(
                     f"channel {ch}: current limit {limit!r} A is outside 0..{peak} A "
                     "(the amplifier's peak rating)"
                 )

@@ -3,6 +3,12 @@
 Data on PORT over both UDP and TCP, management on MGMT-PORT (default PORT + 1), bound to
 127.0.0.1 unless --host says otherwise. Prints one line saying where it listens, then runs
 until SIGINT or SIGTERM, when it zeroes its outputs and prints a summary of its counters.
+A host that releases the box (or whose management connection drops) leaves it at its
+start-up settings: the packet sizes given here, lock-step mode, this watchdog timeout.
+
+Exit status: 0 after a clean stop; 2 for a request that cannot be carried out as given (a bad
+argument, an unknown device, a bad parameter or replay file, an address that is not this
+machine's); 1 when the box cannot run (its port is in use by another program).
 """
 
 from __future__ import annotations
@@ -12,22 +18,58 @@ import asyncio
 import contextlib
 import gc
 import json
+import math
 import signal
 import sys
 
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S, BoxFirmware, FirmwareConfig
 from das_emulator.profiles import PROFILES
-from das_emulator.servers import BoxEmulator, clock
-from devices import DEFAULT_DEVICE, DeviceError, available_devices
+from das_emulator.servers import MAX_PORT, BoxEmulator, clock
+from devices import DEFAULT_DEVICE, available_devices
+from protocol.errors import ConfigurationError, HapticError
+from protocol.management import MAX_WATCHDOG_TIMEOUT_S, MIN_WATCHDOG_TIMEOUT_S
 from runtime.aio import loop_name, run
 from runtime.options import add_packet_size_arguments
 
+#: the watchdog timeouts the box accepts, in ms (the same bounds as a configure request)
+MIN_WATCHDOG_MS = MIN_WATCHDOG_TIMEOUT_S * 1e3
+MAX_WATCHDOG_MS = MAX_WATCHDOG_TIMEOUT_S * 1e3
+
 OPERATORS_HELP = (
     "idle (no hand), hold (holds the handle still), wall-push (default: from the moment a "
-    "host starts its loop, pushes the tip from home along +z into the wall at z = 0.020 m "
-    "and back, over and over), "
+    "host starts its loop, pushes the tip from home into the device's wall and back, over "
+    "and over: along +z to the wall at z = 0.020 m on the SPBS, along +y on a planar device), "
     "replay:FILE (a recorded trajectory, e.g. a host --record CSV)"
 )
+
+
+def port_number(text: str) -> int:
+    """argparse type: a port number, 0..65535 (0 picks a free one)."""
+    try:
+        port = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(
+            f"{text!r} is not a port number (0..{MAX_PORT}; 0 picks a free one)"
+        ) from None
+    if not 0 <= port <= MAX_PORT:
+        raise argparse.ArgumentTypeError(
+            f"{port} is not a port number (0..{MAX_PORT}; 0 picks a free one)"
+        )
+    return port
+
+
+def watchdog_ms(text: str) -> float:
+    """argparse type: a watchdog timeout in ms, finite and within the box's bounds."""
+    try:
+        ms = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a number of milliseconds") from None
+    if not (math.isfinite(ms) and MIN_WATCHDOG_MS <= ms <= MAX_WATCHDOG_MS):
+        raise argparse.ArgumentTypeError(
+            f"{text} ms is outside {MIN_WATCHDOG_MS:g}..{MAX_WATCHDOG_MS:g} ms "
+            "(the watchdog cannot be switched off)"
+        )
+    return ms
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -41,15 +83,15 @@ def build_parser() -> argparse.ArgumentParser:
     )
     p.add_argument(
         "--port",
-        type=int,
+        type=port_number,
         default=5005,
-        help="data port for UDP and TCP (default 5005; 0 picks a free one)",
+        help="data port for UDP and TCP, 0..65535 (default 5005; 0 picks a free one)",
     )
     p.add_argument(
         "--mgmt-port",
-        type=int,
+        type=port_number,
         default=None,
-        help="management port (default PORT + 1; 0 picks a free one)",
+        help="management port, 0..65535 (default PORT + 1; 0 picks a free one)",
     )
     p.add_argument(
         "--device",
@@ -63,18 +105,20 @@ def build_parser() -> argparse.ArgumentParser:
         default="none",
         choices=sorted(PROFILES),
         help="reply timing: none (answer at once, default) or netburner-2010 "
-        "(period = a + b x payload bytes fitted to the seed's Tables 2 and 3)",
+        "(period = a + b x payload bytes fitted to the SPBS paper's Tables 2 and 3)",
     )
     p.add_argument(
         "--watchdog-ms",
-        type=float,
+        type=watchdog_ms,
         default=DEFAULT_WATCHDOG_TIMEOUT_S * 1e3,
-        help="watchdog timeout in ms (default %(default)g; it cannot be switched off)",
+        help=f"watchdog timeout in ms, {MIN_WATCHDOG_MS:g}..{MAX_WATCHDOG_MS:g} "
+        "(default %(default)g; it cannot be switched off)",
     )
     add_packet_size_arguments(
         p,
-        rx_help="sample size the host receives, for hosts without the management channel",
-        tx_help="command size the host sends",
+        rx_help="sample size the host receives at start-up and after every release "
+        "(what a host without the management channel must use)",
+        tx_help="command size the host sends, likewise",
     )
     p.add_argument(
         "--busy-poll",
@@ -124,13 +168,29 @@ async def serve(args: argparse.Namespace) -> dict:
     }
 
 
+def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
+    """The checked arguments; argparse's one-line error and exit 2 otherwise."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if args.mgmt_port is None and args.port == MAX_PORT:
+        parser.error(f"--port {MAX_PORT} leaves no PORT + 1 for management: give --mgmt-port")
+    if args.mgmt_port is not None and args.mgmt_port == args.port != 0:
+        parser.error("--mgmt-port must differ from --port")
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
-    args = build_parser().parse_args(argv)
+    """Exit 0 after a clean stop, 2 for a ``ConfigurationError``, 1 for any other
+    ``HapticError``; anything else is a bug and keeps its traceback."""
+    args = parse_args(argv)
     try:
         summary = run(serve(args), use_uvloop=not args.no_uvloop)
-    except (DeviceError, ValueError, OSError) as exc:
+    except ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
+    except HapticError as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         return 130
     if not args.quiet:

@@ -24,7 +24,10 @@ Rules (docs/protocol.md, "Safety rules of the box"):
   latches WATCHDOG;
 - while a fault is latched the box still answers (the sample's status says FAULT) but
   applies nothing; the fault is left by ``clear_fault`` while the last command received is all
-  zero, or, when no management session owns the box, by an all-zero command: never a step.
+  zero, or, when no management session owns the box, by an all-zero command: never a step;
+- ``release``, or the close of the owner's management connection, zeroes the outputs and
+  returns the box to its start-up configuration (sizes, mode, rates, watchdog, current
+  limits), so that the next host, even a raw one, finds it as it was started.
 """
 
 from __future__ import annotations
@@ -34,9 +37,9 @@ from collections.abc import Hashable
 from dataclasses import dataclass, replace
 from typing import Protocol
 
-from das_emulator.profiles import PROFILES, ReplyPacer, TimingProfile
+from das_emulator.profiles import ReplyPacer, TimingProfile, get_profile
 from protocol.codes import ErrorCode, FaultCode, SampleStatus
-from protocol.errors import VersionMismatchError
+from protocol.errors import ConfigurationError, VersionMismatchError
 from protocol.layouts import (
     CONTROL_BASE_SIZE,
     CONTROL_SIZES,
@@ -72,7 +75,7 @@ from protocol.management import (
 )
 from protocol.sequence import seq_diff
 
-#: seed-derived default: 20 ms, about 20 lost cycles at 1 kHz (libfranka's limit)
+#: default watchdog timeout: 20 ms, about 20 lost cycles at 1 kHz (libfranka's limit)
 DEFAULT_WATCHDOG_TIMEOUT_S = 0.020
 DEFAULT_STREAM_RATE_HZ = 1000.0
 
@@ -95,12 +98,15 @@ class BoardLike(Protocol):
     def reset_counters(self) -> None: ...
     def read_adc(self) -> tuple[int, ...]: ...
     def adc_volts(self) -> tuple[float, ...]: ...
-    def set_current_limits(self, limits_a: tuple[float, ...]) -> None: ...
+    def set_current_limits(self, limits_a: tuple[float, ...]) -> None:
+        """Raises ``ConfigurationError`` (a ValueError) for a limit out of range."""
+        ...
 
 
 @dataclass(frozen=True, slots=True)
 class FirmwareConfig:
-    """Real-time settings (changed by ``configure``)."""
+    """Real-time settings (changed by ``configure``; ``release`` restores the box's start-up
+    ones). A value out of range raises ``ConfigurationError``."""
 
     rx_bytes: int = SAMPLE_BASE_SIZE
     tx_bytes: int = CONTROL_BASE_SIZE
@@ -110,15 +116,23 @@ class FirmwareConfig:
 
     def __post_init__(self) -> None:
         if self.rx_bytes not in SAMPLE_SIZES:
-            raise ValueError(f"rx_bytes {self.rx_bytes} is not a sample size (even, 8..64)")
+            raise ConfigurationError(f"rx_bytes {self.rx_bytes} is not a sample size (even, 8..64)")
         if self.tx_bytes not in CONTROL_SIZES:
-            raise ValueError(f"tx_bytes {self.tx_bytes} is not a control size (even, 16..64)")
+            raise ConfigurationError(
+                f"tx_bytes {self.tx_bytes} is not a control size (even, 16..64)"
+            )
         if self.mode not in (MODE_LOCKSTEP, MODE_STREAM):
-            raise ValueError(f"mode {self.mode!r} is not lockstep or stream")
+            raise ConfigurationError(f"mode {self.mode!r} is not lockstep or stream")
         if not (math.isfinite(self.watchdog_timeout_s) and self.watchdog_timeout_s > 0):
-            raise ValueError("the watchdog timeout must be a positive number of seconds")
+            raise ConfigurationError(
+                f"the watchdog timeout must be a positive, finite number of seconds, "
+                f"got {self.watchdog_timeout_s!r}"
+            )
         if not (math.isfinite(self.stream_rate_hz) and self.stream_rate_hz > 0):
-            raise ValueError("the stream rate must be a positive number of Hz")
+            raise ConfigurationError(
+                f"the stream rate must be a positive, finite number of Hz, "
+                f"got {self.stream_rate_hz!r}"
+            )
 
 
 @dataclass(frozen=True, slots=True)
@@ -164,7 +178,13 @@ class _Owner:
 
 
 class BoxFirmware:
-    """The box's control program. See the module docstring for the rules."""
+    """The box's control program. See the module docstring for the rules.
+
+    ``config`` is the start-up configuration: the box returns to it (and to its start-up
+    current limits) whenever it is released or its owner is lost. ``device_name`` is what
+    ``hello_reply`` reports as the device; by default the board's ``device_name`` (None for a
+    board that does not know it).
+    """
 
     def __init__(
         self,
@@ -173,11 +193,15 @@ class BoxFirmware:
         *,
         profile: TimingProfile | str = "none",
         box_name: str = "das-emulator",
+        device_name: str | None = None,
         start_time: float = 0.0,
     ) -> None:
         self.board = board
         self.box_name = box_name
-        self.profile = PROFILES[profile] if isinstance(profile, str) else profile
+        self.device_name = (
+            device_name if device_name is not None else getattr(board, "device_name", None)
+        )
+        self.profile = get_profile(profile) if isinstance(profile, str) else profile
         #: when True, a command does not advance the plant first: the adapter calls
         #: ``poll`` right after sending the reply, so that the simulation of the mechanism
         #: (not part of the real box's work) runs while the host computes
@@ -198,6 +222,9 @@ class BoxFirmware:
         self._pacers: dict[tuple[Hashable, str], ReplyPacer] = {}
         self.config = config or FirmwareConfig()
         self._apply_config(self.config)
+        #: what ``release`` returns to
+        self._startup_config = self.config
+        self._startup_limits = tuple(board.current_limit_a)
 
     # ---- configuration ------------------------------------------------------------------
 
@@ -402,7 +429,9 @@ class BoxFirmware:
             except VersionMismatchError as exc:
                 return ErrorReply(ErrorCode.VERSION_MISMATCH, str(exc))
             session.greeted = True
-            return HelloReply(PROTOCOL_VERSION, self.box_name, SAMPLE_SIZES, CONTROL_SIZES)
+            return HelloReply(
+                PROTOCOL_VERSION, self.box_name, SAMPLE_SIZES, CONTROL_SIZES, self.device_name
+            )
         if not session.greeted:
             return ErrorReply(ErrorCode.NOT_INITIALISED, "send hello first")
         if isinstance(request, GetStatus):
@@ -460,7 +489,7 @@ class BoxFirmware:
             config = replace(self.config, **updates)
             if req.current_limit_a is not None:
                 self.board.set_current_limits(tuple(req.current_limit_a))
-        except ValueError as exc:
+        except ValueError as exc:  # ConfigurationError, or any board's refusal of the limits
             return ErrorReply(ErrorCode.BAD_VALUE, str(exc))
         self._apply_config(config)
         self._last_echo = None
@@ -475,11 +504,18 @@ class BoxFirmware:
         )
 
     def _release(self, now: float) -> None:
+        """Zero the outputs, forget the owner and return to the start-up configuration
+        (packet sizes, mode, rates, watchdog, current limits): the next host finds the box as
+        it was started, whatever the last one configured."""
         self.board.zero_outputs(now)
         self._owner = _Owner()
         self._armed = False
+        self._apply_config(self._startup_config)
+        if tuple(self.board.current_limit_a) != self._startup_limits:
+            self.board.set_current_limits(self._startup_limits)
         self._last_echo = None
-        self._pacers.clear()
+        self._last_sample = None
+        self._next_stream_s = None
 
     def session_closed(self, session: Session, now: float) -> None:
         """A management connection ended; if it owned the box, the owner is lost."""

@@ -1,7 +1,7 @@
 """Timing profiles: how long the emulated box takes to answer, so that the closed loop runs
-at the rate the seed measured on the real NetBurner (SPBS paper, section 4.1, Tables 2 and 3).
+at the rate measured on the real NetBurner (SPBS paper, section 4.1, Tables 2 and 3).
 
-The seed's mean sampling rates fit a straight line in the cycle period,
+The paper's mean sampling rates fit a straight line in the cycle period,
 period = a + b x payload bytes (docs/design.md, "Hardware": within 1.6 % for each UDP column). The
 ``netburner-2010`` profile fits a and b by least squares to the Linux UDP column of Table 3
 and, separately, to the TCP column of Table 2, and paces each reply so that the period seen
@@ -17,7 +17,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-#: Seed 000, Table 3 (Linux UDP) and Table 2 (Windows XP TCP): (rx, tx) -> mean rate in Hz
+from protocol.errors import ConfigurationError
+
+#: SPBS paper, Table 3 (Linux UDP) and Table 2 (Windows XP TCP): (rx, tx) -> mean rate in Hz
 TABLE3_UDP_LINUX_HZ: dict[tuple[int, int], float] = {
     (8, 16): 1181,
     (10, 16): 1161,
@@ -94,10 +96,11 @@ PROFILES: dict[str, TimingProfile] = {
 
 
 def get_profile(name: str) -> TimingProfile:
+    """The profile called ``name``; ``ConfigurationError`` naming the known ones otherwise."""
     try:
         return PROFILES[name]
     except KeyError:
-        raise ValueError(
+        raise ConfigurationError(
             f"unknown timing profile {name!r}; profiles: {', '.join(PROFILES)}"
         ) from None
 

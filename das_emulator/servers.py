@@ -1,15 +1,24 @@
 """Thin asyncio adapters around ``BoxFirmware``: a UDP and a TCP data server on one port
-number, and a TCP management server on another (docs/design.md, layer 2).
+number, and a TCP management server on another (docs/design.md, "Layers": thin asyncio
+adapters around a pure core).
 
 They only move bytes: datagrams and reassembled frames go to the firmware, its replies go
 back out at the time it says (the timing profile), and one timer runs the watchdog, the plant
 and stream mode. Servers bind to 127.0.0.1 unless told otherwise.
+
+A server that cannot bind raises ``BindError`` (a ``HapticError``) naming the address: the
+address is in use by another program; or ``AddressError`` (also a ``ConfigurationError``)
+when it can never be bound as given (an unknown host name, an address that is not this
+machine's, a port the user may not bind). A port outside 0..65535 is a
+``ConfigurationError``.
 """
 
 from __future__ import annotations
 
 import asyncio
 import contextlib
+import errno
+import os
 import socket
 import threading
 import time
@@ -18,7 +27,12 @@ from dataclasses import dataclass
 
 from das_emulator.firmware import BoxFirmware, Reply, Session
 from protocol.codes import ErrorCode
-from protocol.errors import FrameTooLargeError, RemoteProtocolError
+from protocol.errors import (
+    ConfigurationError,
+    FrameTooLargeError,
+    HapticError,
+    RemoteProtocolError,
+)
 from protocol.framing import FrameReassembler, LengthPrefixedReassembler
 from protocol.management import ErrorReply, decode_body, encode_message
 
@@ -27,6 +41,66 @@ _SLEEP_BELOW_S = 0.002
 #: the last part of a hold is spun, not slept, so that replies leave on time
 _SPIN_LAST_S = 0.000150
 clock = time.monotonic
+#: the largest port number
+MAX_PORT = 65535
+#: how many times port 0 is retried when the kernel hands out a port taken for the other
+#: protocol (or the one above it, for management)
+_FREE_PORT_ATTEMPTS = 20
+
+
+async def _discard(*endpoints) -> None:
+    """Close what a failed start had bound; a transport lets its socket go on the loop's next
+    turn, so wait for that: the port is free again when this returns."""
+    for endpoint in endpoints:
+        endpoint.close()
+    await asyncio.sleep(0)
+
+
+class BindError(HapticError):
+    """A server could not bind its address (another program holds it)."""
+
+
+class AddressError(BindError, ConfigurationError):
+    """An address that cannot be bound as given: unknown, not this machine's, or forbidden."""
+
+
+def check_port(what: str, port: object) -> int:
+    """``port`` if it is a port number (0..65535, 0 = any free one); ``ConfigurationError``
+    otherwise."""
+    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= MAX_PORT:
+        raise ConfigurationError(
+            f"{what} {port!r} is not a port number (0..{MAX_PORT}; 0 picks a free one)"
+        )
+    return port
+
+
+def _address_text(host: str, port: int) -> str:
+    return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
+
+
+def bind_error(exc: OSError, what: str, proto: str, host: str, port: int) -> BindError:
+    """The one-line error for a failed bind of the ``what`` port (``proto`` host:port)."""
+    where = f"cannot bind the {what} port ({proto} {_address_text(host, port)})"
+    if isinstance(exc, socket.gaierror):
+        return AddressError(f"{where}: unknown host {host!r} ({exc.strerror or exc})")
+    code = exc.errno
+    if code is None and isinstance(exc.__cause__, OSError):  # uvloop wraps the bind's error
+        code = exc.__cause__.errno
+    if code == errno.EADDRINUSE:
+        return BindError(
+            f"{where}: address already in use (another program holds it; choose another "
+            "port, or 0 for a free one)"
+        )
+    if code == errno.EADDRNOTAVAIL:
+        return AddressError(f"{where}: {host} is not an address of this machine")
+    if code in (errno.EACCES, errno.EPERM):
+        return AddressError(
+            f"{where}: permission denied (ports below 1024 need privileges; choose another)"
+        )
+    if code == errno.EAFNOSUPPORT:
+        return AddressError(f"{where}: address family of {host!r} not supported here")
+    reason = os.strerror(code) if code else str(exc)
+    return BindError(f"{where}: {reason}")
 
 
 def _send_paced(reply: Reply, send: Callable[..., object], *args) -> None:
@@ -210,31 +284,51 @@ class BoxEmulator:
 
     async def start(self, host: str = "127.0.0.1", port: int = 0, mgmt_port: int | None = None):
         """Bind UDP and TCP data on ``port`` (0: any free port, the same for both) and
-        management on ``mgmt_port`` (default port + 1; 0 for any)."""
+        management on ``mgmt_port`` (default port + 1; 0 for any). ``BindError`` (or its
+        ``AddressError``) when an address cannot be bound, ``ConfigurationError`` for a port
+        that is not a port number."""
+        check_port("data port", port)
+        if mgmt_port is not None:
+            check_port("management port", mgmt_port)
+            if mgmt_port == port != 0:
+                raise ConfigurationError(
+                    f"the management port must differ from the data port ({port})"
+                )
+        elif port == MAX_PORT:
+            raise ConfigurationError(
+                f"data port {MAX_PORT} leaves no port + 1 for management: give the management port"
+            )
         loop = asyncio.get_running_loop()
-        for _attempt in range(20):
-            if self.busy_poll:
-                udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
-                udp.bind((host, port))
-                udp.setblocking(False)
-                data_port = udp.getsockname()[1]
-            else:
-                udp, _ = await loop.create_datagram_endpoint(
-                    lambda: DataUDP(self), local_addr=(host, port)
-                )
-                data_port = udp.get_extra_info("sockname")[1]
+        # With port 0 the kernel picks the UDP port; TCP (and by default management, one
+        # above) may find theirs taken: then try another pick. A port the user chose is
+        # never swapped for another.
+        for _attempt in range(_FREE_PORT_ATTEMPTS):
+            udp, data_port = await self._bind_udp(loop, host, port)
             try:
-                tcp = await loop.create_server(
-                    lambda: DataTCP(self), host, data_port, reuse_address=True
+                tcp = await self._bind_tcp(loop, lambda: DataTCP(self), "data", host, data_port)
+            except BindError as exc:
+                await _discard(udp)
+                if port or isinstance(exc, AddressError):
+                    raise
+                continue
+            mport = data_port + 1 if mgmt_port is None else mgmt_port
+            try:
+                if mport > MAX_PORT:  # only with port 0: the kernel picked the last port
+                    raise BindError("no port above the data port")
+                mgmt = await self._bind_tcp(
+                    loop, lambda: Management(self), "management", host, mport
                 )
-            except OSError:
-                udp.close()
-                if port:  # a fixed port that is taken: say so
+            except BindError as exc:
+                await _discard(udp, tcp)
+                if port or mgmt_port is not None or isinstance(exc, AddressError):
                     raise
                 continue
             break
         else:  # pragma: no cover - the kernel keeps handing out busy ports
-            raise OSError("could not find a port free for both UDP and TCP")
+            raise BindError(
+                f"could not find free ports on {host} for the data and management servers "
+                f"in {_FREE_PORT_ATTEMPTS} tries"
+            )
         if self.busy_poll:
             self._udp_sock = udp
             self._spinner = threading.Thread(
@@ -243,20 +337,37 @@ class BoxEmulator:
             self._spinner.start()
         else:
             self._udp = udp
-        if mgmt_port is None:
-            mgmt_port = data_port + 1
-        try:
-            mgmt = await loop.create_server(
-                lambda: Management(self), host, mgmt_port, reuse_address=True
-            )
-        except OSError:
-            udp.close()
-            tcp.close()
-            raise
         self._servers = [tcp, mgmt]
         self.endpoints = Endpoints(host, data_port, mgmt.sockets[0].getsockname()[1])
         self._timer = asyncio.create_task(self._tick())
         return self.endpoints
+
+    async def _bind_udp(self, loop, host: str, port: int):
+        """The UDP data socket (a plain non-blocking socket for busy polling, else an asyncio
+        transport) and its port."""
+        try:
+            if self.busy_poll:
+                udp = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+                try:
+                    udp.bind((host, port))
+                except BaseException:
+                    udp.close()
+                    raise
+                udp.setblocking(False)
+                return udp, udp.getsockname()[1]
+            udp, _ = await loop.create_datagram_endpoint(
+                lambda: DataUDP(self), local_addr=(host, port)
+            )
+        except OSError as exc:
+            raise bind_error(exc, "data", "udp", host, port) from None
+        return udp, udp.get_extra_info("sockname")[1]
+
+    @staticmethod
+    async def _bind_tcp(loop, factory, what: str, host: str, port: int):
+        try:
+            return await loop.create_server(factory, host, port, reuse_address=True)
+        except OSError as exc:
+            raise bind_error(exc, what, "tcp", host, port) from None
 
     async def _tick(self) -> None:
         firmware = self.firmware

@@ -288,7 +288,9 @@ class Claim(Request):
 
 @dataclass(frozen=True, slots=True)
 class Release(Request):
-    """Stop owning the box; its outputs go to zero."""
+    """Stop owning the box; its outputs go to zero and it returns to its start-up settings
+    (packet sizes, mode, stream rate, watchdog timeout, current limits), as it also does when
+    the owner's management connection closes."""
 
     TYPE: ClassVar[str] = "release"
 
@@ -334,13 +336,20 @@ class Stop(Request):
 
 @dataclass(frozen=True, slots=True)
 class HelloReply(Response):
-    """The box's answer to a compatible hello."""
+    """The box's answer to a compatible hello. ``device`` names the device the box drives
+    (the ``name`` of its parameter table, e.g. "spbs"), or is None for a box that does not
+    know it; a box that omits the field decodes to None."""
 
     TYPE: ClassVar[str] = "hello_reply"
     version: tuple[int, int] = PROTOCOL_VERSION
     box: str = "das"
     sample_sizes: tuple[int, ...] = SAMPLE_SIZES
     control_sizes: tuple[int, ...] = CONTROL_SIZES
+    device: str | None = None
+
+    def __post_init__(self) -> None:
+        if self.device is not None and not isinstance(self.device, str):
+            raise _bad(f"device must be a string or nil, got {type(self.device).__name__}")
 
 
 @dataclass(frozen=True, slots=True)

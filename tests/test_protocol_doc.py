@@ -113,3 +113,11 @@ def test_version_and_counters_are_documented():
     assert f"**{PROTOCOL_VERSION[0]}.{PROTOCOL_VERSION[1]}**" in DOC
     counters = re.search(r"`counters` a map with the keys ([^;]+);", DOC).group(1)
     assert re.findall(r"`(\w+)`", counters) == list(COUNTER_NAMES)
+
+
+def test_hello_reply_device_is_explained():
+    """The field notes say what ``device`` is, and that a box may send nil or omit it."""
+    note = re.search(r"^- `hello_reply`: (.+?)(?=^- )", DOC, re.S | re.M).group(1)
+    note = " ".join(note.split())
+    assert "`device` is the name of the device the box drives" in note
+    assert "nil" in note and "omit `device`" in note

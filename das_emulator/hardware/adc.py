@@ -1,11 +1,11 @@
 """The MAX1203 ADC and what is wired to it (SPBS paper, sections 3.2 and 4.3).
 
 The MAX1203 converts 8 channels, 12 bits over 0-5 V (one step 5 V / 4096 = 1.22 mV; a code is
-the input divided by the step, rounded down, saturated to 0..4095). In the seed it reads the
+the input divided by the step, rounded down, saturated to 0..4095). In the SPBS paper it reads the
 gripper potentiometer and, for the experiments of section 4.3, the servo amplifiers' current
 monitor outputs through a low-pass filter circuit, to measure motor torque.
 
-Emulated wiring (the seed gives no scale, filter or channel map; these are configuration):
+Emulated wiring (the paper gives no scale, filter or channel map; these are configuration):
 - channels 0-3: amplifier 0-3's current monitor, through a first-order RC low-pass filter
   (time constant ``current_monitor_filter_tau_s``, 1 ms: a 160 Hz corner, well above the
   operator's motion, well below the 1 kHz loop) and a level shift that centres zero current at
@@ -20,6 +20,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+from protocol.errors import ConfigurationError
 
 #: MAX1203 resolution
 MAX1203_BITS = 12
@@ -53,19 +55,19 @@ class AdcConfig:
 
     def __post_init__(self) -> None:
         if not 1 <= self.bits <= 24:
-            raise ValueError(f"ADC bits must be in 1..24, got {self.bits}")
+            raise ConfigurationError(f"ADC bits must be in 1..24, got {self.bits}")
         if not (math.isfinite(self.full_scale_v) and self.full_scale_v > 0):
-            raise ValueError(f"ADC full scale must be positive, got {self.full_scale_v}")
+            raise ConfigurationError(f"ADC full scale must be positive, got {self.full_scale_v}")
         used = (*self.current_monitor_channels, self.gripper_channel)
         if len(set(used)) != len(used) or not all(0 <= c < self.channels for c in used):
-            raise ValueError(
+            raise ConfigurationError(
                 f"ADC channel map {used} must be distinct channels 0..{self.channels - 1}"
             )
         if not (
             math.isfinite(self.current_monitor_filter_tau_s)
             and self.current_monitor_filter_tau_s > 0
         ):
-            raise ValueError("the current monitor filter time constant must be positive")
+            raise ConfigurationError("the current monitor filter time constant must be positive")
 
     @property
     def lsb_v(self) -> float:

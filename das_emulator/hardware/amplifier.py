@@ -9,9 +9,9 @@ to the configured current limit (default ``ActuatorSpec.current_limit_a``: for t
 Heating (docs/design.md, "Safety"): an I^2 t accumulator integrates (i^2 - i_cont^2) dt, never
 below zero. The 25A8 delivers its peak current for about 2 s, so its budget is
 (i_peak^2 - i_cont^2) * 2 s. When the accumulator reaches the budget the output folds back to
-the continuous rating (12.5 A, as the seed configured it); it recovers once the accumulator has
-cooled below ``recovery_fraction`` of the budget (at zero current, half the 25A8 budget cools
-in 3 s).
+the continuous rating (12.5 A, as the SPBS paper configured it); it recovers once the
+accumulator has cooled below ``recovery_fraction`` of the budget (at zero current, half the
+25A8 budget cools in 3 s).
 
 The amplifier is safe on its own: a NaN input gives zero current, an infinite or huge one the
 limit; the output is always finite and within the limit, whatever arrives.
@@ -22,9 +22,11 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
+from protocol.errors import ConfigurationError
+
 #: 25A8 peak current rating (A)
 AMC_25A8_PEAK_CURRENT_A = 25.0
-#: 25A8 continuous current, as the seed configured the amplifiers (A)
+#: 25A8 continuous current, as the SPBS paper configured the amplifiers (A)
 AMC_25A8_CONTINUOUS_CURRENT_A = 12.5
 #: how long the 25A8 sustains its peak current before folding back (s)
 AMC_25A8_PEAK_TIME_S = 2.0
@@ -43,14 +45,16 @@ class AmplifierRating:
 
     def __post_init__(self) -> None:
         if not (0 < self.continuous_current_a <= self.peak_current_a < math.inf):
-            raise ValueError(
+            raise ConfigurationError(
                 "amplifier ratings need 0 < continuous <= peak current, got "
                 f"{self.continuous_current_a} A and {self.peak_current_a} A"
             )
         if not (0 < self.peak_time_s < math.inf):
-            raise ValueError(f"peak time must be positive, got {self.peak_time_s} s")
+            raise ConfigurationError(f"peak time must be positive, got {self.peak_time_s} s")
         if not 0 <= self.recovery_fraction < 1:
-            raise ValueError(f"recovery fraction must be in [0, 1), got {self.recovery_fraction}")
+            raise ConfigurationError(
+                f"recovery fraction must be in [0, 1), got {self.recovery_fraction}"
+            )
 
     @property
     def i2t_budget_a2s(self) -> float:
@@ -91,7 +95,7 @@ class CurrentAmplifier:
         rating: AmplifierRating = AMC_25A8,
     ) -> None:
         if not (math.isfinite(gain_a_per_v) and gain_a_per_v > 0):
-            raise ValueError(f"amplifier gain must be positive A/V, got {gain_a_per_v}")
+            raise ConfigurationError(f"amplifier gain must be positive A/V, got {gain_a_per_v}")
         self.rating = rating
         self.gain_a_per_v = float(gain_a_per_v)
         self._limit_a = rating.peak_current_a
@@ -112,9 +116,9 @@ class CurrentAmplifier:
         return self._limit_a
 
     def set_current_limit(self, limit_a: float) -> None:
-        """Configure the limit; ValueError unless 0 <= limit <= the peak rating."""
+        """Configure the limit; ``ConfigurationError`` unless 0 <= limit <= the peak rating."""
         if not (0.0 <= limit_a <= self.rating.peak_current_a):  # also rejects NaN
-            raise ValueError(
+            raise ConfigurationError(
                 f"current limit {limit_a!r} A is outside 0..{self.rating.peak_current_a} A "
                 "(the amplifier's peak rating)"
             )

@@ -4,8 +4,8 @@ The MAX525 has four 12-bit channels written over QSPI, each 0 V to 5 V. Its tran
 is ``VOUT = 2 * VREF * code / 4096`` (output amplifiers at a gain of 2 with a 2.5 V reference,
 the Maxim datasheet's rail-to-rail circuit), so one step is 5 V / 4096 = 1.22 mV.
 
-The seed says only that the amplifier takes a differential pair whose sign is the direction and
-whose amplitude is the torque. The choice made here for the emulated wiring:
+The SPBS paper says only that the amplifier takes a differential pair whose sign is the
+direction and whose amplitude is the torque. The choice made here for the emulated wiring:
 the pair is (DAC output, 2.5 V reference), the reference being the DAC's own REFIN, so
 
     differential volts = code * 5 V / 4096 - 2.5 V
@@ -21,6 +21,8 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+
+from protocol.errors import ConfigurationError
 
 #: MAX525 resolution
 MAX525_BITS = 12
@@ -43,13 +45,15 @@ class DacConfig:
 
     def __post_init__(self) -> None:
         if not 1 <= self.bits <= 24:
-            raise ValueError(f"DAC bits must be in 1..24, got {self.bits}")
+            raise ConfigurationError(f"DAC bits must be in 1..24, got {self.bits}")
         if not (math.isfinite(self.reference_v) and self.reference_v > 0):
-            raise ValueError(f"DAC reference must be a positive voltage, got {self.reference_v}")
+            raise ConfigurationError(
+                f"DAC reference must be a positive voltage, got {self.reference_v}"
+            )
         if not (math.isfinite(self.output_gain) and self.output_gain > 0):
-            raise ValueError(f"DAC output gain must be positive, got {self.output_gain}")
+            raise ConfigurationError(f"DAC output gain must be positive, got {self.output_gain}")
         if self.channels < 1:
-            raise ValueError(f"DAC channels must be positive, got {self.channels}")
+            raise ConfigurationError(f"DAC channels must be positive, got {self.channels}")
 
     @property
     def full_scale_v(self) -> float:
@@ -118,7 +122,9 @@ class Max525:
         """Write one command per channel (V); returns the quantised differential volts.
         Same rule as ``DacConfig.code_for``: nearest step, saturated, NaN to the zero code."""
         if len(differential_v) != len(self._codes):
-            raise ValueError(f"the DAC has {len(self._codes)} channels, got {len(differential_v)}")
+            raise ConfigurationError(
+                f"the DAC has {len(self._codes)} channels, got {len(differential_v)}"
+            )
         codes, volts = self._codes, self._volts
         zero, top, inv_lsb, lsb = self._zero, self._max_code, self._inv_lsb, self._lsb
         for i, v in enumerate(differential_v):

@@ -3,7 +3,7 @@
 Torque is the torque constant times the armature current (19.4 mNm/A for the SPBS's Maxon
 motors; in SI the back-EMF constant equals it, 0.0194 V s/rad). The terminal voltage is
 reported, not simulated (the amplifier is a current source): V = R i + Ke w, with the rated
-terminal resistance 0.334 ohm. The seed's worked example: 23.2 mNm -> 1.2 A -> 0.4 V stalled.
+terminal resistance 0.334 ohm. The SPBS paper's worked example: 23.2 mNm -> 1.2 A -> 0.4 V stalled.
 Speeds here are of the motor shaft (rad/s), before any transmission.
 """
 
@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+
+from protocol.errors import ConfigurationError
 
 #: Maxon motor of the SPBS: torque constant (N*m/A)
 MAXON_TORQUE_CONSTANT_NM_PER_A = 0.0194
@@ -35,7 +37,7 @@ class MotorConfig:
             ("stall torque", self.stall_torque_nm),
         ):
             if not (math.isfinite(value) and value > 0):
-                raise ValueError(f"motor {label} must be positive, got {value}")
+                raise ConfigurationError(f"motor {label} must be positive, got {value}")
 
     @property
     def back_emf_v_s_per_rad(self) -> float:

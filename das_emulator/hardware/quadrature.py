@@ -19,6 +19,7 @@ from collections.abc import Sequence
 
 from devices.base import EncoderSpec
 from protocol.counts import wrap_int16
+from protocol.errors import ConfigurationError
 
 #: HEDL 5540: lines (cycles of channel A) per shaft turn
 HEDL_5540_LINES_PER_TURN = 500
@@ -43,7 +44,7 @@ class QuadratureDecoders:
 
     def __init__(self, encoders: Sequence[EncoderSpec | None]) -> None:
         if len(encoders) > DECODER_CHANNELS:
-            raise ValueError(
+            raise ConfigurationError(
                 f"the box has {DECODER_CHANNELS} decoder channels, got {len(encoders)} encoders"
             )
         padded = list(encoders) + [None] * (DECODER_CHANNELS - len(encoders))

@@ -1,5 +1,5 @@
 """The emulated mechanism: joint dynamics driven by the motors and the operator's hand
-(docs/design.md, "plant"; the physical device is the host's device model).
+(docs/design.md, "Data flow"; the physical device is the host's device model).
 
 Model, per joint j (SI; rad or m, N*m or N, joint side of any transmission):
 
@@ -41,6 +41,7 @@ from operator import mul, sub
 from das_emulator.plant.operator import IdleOperator, Operator
 from das_emulator.plant.params import PlantParams
 from devices.base import DeviceError, DeviceModel
+from protocol.errors import ConfigurationError
 
 #: tolerance when counting whole sub-steps in an interval (fraction of a step)
 _STEP_EPSILON = 1.0e-9
@@ -103,7 +104,9 @@ class Plant:
     ) -> None:
         n = device.n_joints
         if len(params.joints) != n:
-            raise ValueError(f"{params.source}: {len(params.joints)} joints, device has {n}")
+            raise ConfigurationError(
+                f"{params.source}: {len(params.joints)} joints, device has {n}"
+            )
         self.device = device
         self.params = params
         self.operator = operator if operator is not None else IdleOperator()
@@ -111,11 +114,11 @@ class Plant:
         self._task_dim = device.task_dim
         q0 = device.home() if initial_joints is None else initial_joints
         if len(q0) != n or not all(math.isfinite(x) for x in q0):
-            raise ValueError(f"initial joints must be {n} finite numbers, got {q0!r}")
+            raise ConfigurationError(f"initial joints must be {n} finite numbers, got {q0!r}")
         self._q = [float(x) for x in q0]
         qd0 = (0.0,) * n if initial_velocities is None else initial_velocities
         if len(qd0) != n or not all(math.isfinite(x) for x in qd0):
-            raise ValueError(f"initial velocities must be {n} finite numbers, got {qd0!r}")
+            raise ConfigurationError(f"initial velocities must be {n} finite numbers, got {qd0!r}")
         self._qd = [float(x) for x in qd0]
         self._tau_motor = [0.0] * n
         self._inertia = [j.inertia for j in params.joints]
@@ -158,7 +161,7 @@ class Plant:
         self._k_diag: list[float] = []
         self._d_diag: list[float] = []
         if not self._refresh_kinematics():
-            raise ValueError(f"the start configuration {tuple(self._q)} has no valid tip")
+            raise ConfigurationError(f"the start configuration {tuple(self._q)} has no valid tip")
         self.operator.start(tuple(self._tip_ref))
         self._t0: float | None = None
         self._steps = 0
@@ -173,7 +176,7 @@ class Plant:
     def start(self, now: float) -> None:
         """Anchor the sub-step grid (and the operator's time zero) at ``now``."""
         if not math.isfinite(now):
-            raise ValueError(f"start time must be finite, got {now!r}")
+            raise ConfigurationError(f"start time must be finite, got {now!r}")
         self._t0 = float(now)
         self._steps = 0
 

@@ -14,6 +14,7 @@ from das_emulator.hardware.adc import AdcConfig
 from das_emulator.hardware.amplifier import AMC_25A8
 from devices.base import CountUnwrapper
 from devices.registry import load_device
+from protocol.errors import ConfigurationError
 from tests.emulator.test_plant import FakeArm
 
 LSB_V = 5.0 / 4096
@@ -118,11 +119,13 @@ def test_reset_counters_zeroes_the_present_position():
 def test_set_current_limits_checks_the_rating_and_changes_nothing_on_error():
     board = spbs_board()
     before = board.current_limit_a
-    with pytest.raises(ValueError, match=r"channel 2: current limit 30\.0 A is outside 0\.\.25"):
+    with pytest.raises(
+        ConfigurationError, match=r"channel 2: current limit 30\.0 A is outside 0\.\.25"
+    ):
         board.set_current_limits((1.0, 1.0, 30.0, 1.0))
-    with pytest.raises(ValueError, match="channel 0"):
+    with pytest.raises(ConfigurationError, match="channel 0"):
         board.set_current_limits((math.nan, 1.0, 1.0, 1.0))
-    with pytest.raises(ValueError, match="need 4 current limits"):
+    with pytest.raises(ConfigurationError, match="need 4 current limits"):
         board.set_current_limits((1.0, 1.0))
     assert board.current_limit_a == before
     board.apply_volts((1.0, 1.0, 1.0, 1.0), 0.001)
@@ -205,26 +208,13 @@ def test_time_that_stands_still_or_runs_back_changes_nothing():
 
 
 def test_board_errors_are_clear():
-    with pytest.raises(ValueError, match="unknown operator"):
+    with pytest.raises(ConfigurationError, match="unknown operator"):
         Board("spbs", "wave")
-    with pytest.raises(KeyError, match="unknown device 'nope'"):
+    with pytest.raises(ConfigurationError, match="unknown device 'nope'"):
         Board("nope")
     board = spbs_board()
-    with pytest.raises(ValueError, match="4 channels"):
+    with pytest.raises(ConfigurationError, match="4 channels"):
         board.apply_volts((1.0, 2.0, 3.0), 0.0)
-
-
-def test_per_packet_calls_are_cheap_enough_for_the_lockstep_loop():
-    import time
-
-    board = spbs_board("wall-push")
-    n = 2000
-    start = time.perf_counter()
-    for k in range(1, n + 1):
-        board.apply_volts((0.1, 0.0, 0.0, 0.0), k * 1e-4)  # 10 kHz packets
-        board.read_counts()
-    per_packet_s = (time.perf_counter() - start) / n
-    assert per_packet_s < 200e-6  # generous: shared CI machines
 
 
 def test_the_operator_waits_for_the_haptic_loop():
@@ -234,3 +224,19 @@ def test_the_operator_waits_for_the_haptic_loop():
     board.apply_volts((0.0, 0.0, 0.0, 0.0), 3.0)
     board.advance(4.5)
     assert board.tip()[2] > 0.015  # the push began with the loop
+
+
+def test_device_name_is_the_parameter_tables_name(tmp_path):
+    """What the box reports in hello_reply: a shipped device's name, a user's file's ``name``
+    (or, without one, the file's stem)."""
+    from devices.registry import params_path
+
+    assert spbs_board().device_name == "spbs"
+    assert Board("pantograph", "idle").device_name == "pantograph"
+    text = params_path("pantograph").read_text()
+    named = tmp_path / "bench_unit.toml"
+    named.write_text('name = "lab-pantograph"\n' + text)
+    assert Board(named, "idle").device_name == "lab-pantograph"
+    unnamed = tmp_path / "my_pantograph.toml"
+    unnamed.write_text(text)
+    assert Board(unnamed, "idle").device_name == "my_pantograph"

@@ -13,6 +13,7 @@ from das_emulator.firmware import BoxFirmware, FirmwareConfig, Session
 from das_emulator.profiles import PROFILES, TABLE3_UDP_LINUX_HZ, ReplyPacer
 from host.testing import FakeBoard
 from protocol.codes import ErrorCode, FaultCode, SampleStatus
+from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 from protocol.management import (
     Ack,
@@ -107,9 +108,9 @@ def test_watchdog_trips_latches_and_rearms_only_without_a_step():
 
 
 def test_watchdog_cannot_be_switched_off():
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigurationError):
         FirmwareConfig(watchdog_timeout_s=0.0)
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigurationError):
         FirmwareConfig(watchdog_timeout_s=math.inf)
     _, fw = make()
     s = greeted(fw)
@@ -310,3 +311,86 @@ def test_no_input_escapes_or_exceeds_the_current_limit(tx, packets):
         if fw.fault is not None:  # leave faults the no-step way, as a raw host would
             zero = MotorCommand((0.0,) * 4, echo_seq=max(fw._last_seq_sent, 0))
             fw.handle_command(CONTROL_LAYOUTS[tx].encode(zero), HOST, "udp", t)
+
+
+# ---- hello_reply's device, and the start-up settings a released box returns to -------------
+
+
+def test_hello_reply_names_the_device():
+    s = Session("127.0.0.1:1")
+    assert BoxFirmware(FakeBoard()).handle_request(Hello(), s, 0.0).device is None
+    fw = BoxFirmware(FakeBoard(), device_name="twin_pantograph")
+    assert fw.handle_request(Hello(), s, 0.0).device == "twin_pantograph"
+    real = BoxFirmware(Board("planar3", "idle", start_s=0.0))
+    assert real.handle_request(Hello(), Session("x"), 0.0).device == "planar3"
+
+
+def _configure_everything(fw, s):
+    reply = fw.handle_request(
+        Configure(
+            rx_bytes=64,
+            tx_bytes=64,
+            mode="stream",
+            stream_rate_hz=250.0,
+            watchdog_timeout_s=0.5,
+            current_limit_a=(1.0,) * 4,
+        ),
+        s,
+        0.0,
+    )
+    assert isinstance(reply, Configured) and (reply.rx_bytes, reply.tx_bytes) == (64, 64)
+
+
+@pytest.mark.parametrize(("rx", "tx"), [(8, 16), (24, 18)])
+def test_release_returns_to_the_startup_sizes_mode_and_limits(rx, tx):
+    board, fw = make(rx_bytes=rx, tx_bytes=tx)
+    startup = fw.config
+    s = greeted(fw)
+    assert isinstance(fw.handle_request(Claim(data_port=HOST[1]), s, 0.0), Ack)
+    _configure_everything(fw, s)
+    fw.handle_command(cmd((0.1, 0, 0, 0), size=64, echo=0), HOST, "udp", 0.01)
+    assert isinstance(fw.handle_request(Release(), s, 0.02), Ack)
+    assert fw.config == startup
+    assert board.current_limit_a == (5.0,) * 4  # FakeBoard's start-up limits
+    status = fw.handle_request(GetStatus(), s, 0.03)
+    assert (status.rx_bytes, status.tx_bytes, status.mode) == (rx, tx, "lockstep")
+    # the next host, even a raw one, finds the start-up sizes: a 64-byte command is malformed
+    assert fw.handle_command(cmd(size=64), OTHER, "udp", 0.04) is None
+    assert fw.counters.malformed == 1
+    reply = fw.handle_command(cmd(size=tx), OTHER, "udp", 0.05)
+    assert len(reply.data) == rx  # lock-step again: a reply per command
+
+
+def test_owner_lost_returns_to_the_startup_sizes():
+    board, fw = make()
+    s = greeted(fw)
+    fw.handle_request(Claim(), s, 0.0)
+    _configure_everything(fw, s)
+    fw.handle_command(cmd((0.2, 0, 0, 0), size=64, echo=0), HOST, "udp", 0.01)
+    fw.session_closed(s, 0.02)
+    assert fw.fault.code == FaultCode.OWNER_LOST
+    assert fw.config == FirmwareConfig()
+    assert board.current_limit_a == (5.0,) * 4
+    reply = fw.handle_command(cmd(), OTHER, "udp", 0.03)
+    assert len(reply.data) == 8
+
+
+def test_release_restores_the_real_boards_current_limits():
+    board = Board("spbs", "idle", start_s=0.0)
+    fw = BoxFirmware(board, start_time=0.0)
+    startup = board.current_limit_a
+    s = greeted(fw)
+    fw.handle_request(Claim(), s, 0.0)
+    _configure_everything(fw, s)
+    assert board.current_limit_a == (1.0,) * 4
+    fw.handle_request(Release(), s, 0.01)
+    assert board.current_limit_a == startup
+
+
+def test_bad_start_up_settings_are_configuration_errors():
+    with pytest.raises(ConfigurationError, match="rx_bytes 9"):
+        FirmwareConfig(rx_bytes=9)
+    with pytest.raises(ConfigurationError, match="stream rate"):
+        FirmwareConfig(stream_rate_hz=math.nan)
+    with pytest.raises(ConfigurationError, match="unknown timing profile 'fast'"):
+        BoxFirmware(FakeBoard(), profile="fast")

@@ -20,6 +20,7 @@ from das_emulator.hardware.quadrature import (
 )
 from devices.base import CountUnwrapper, EncoderSpec
 from protocol.counts import INT16_MAX, INT16_MIN
+from protocol.errors import ConfigurationError
 
 ANY_FLOAT = st.floats(allow_nan=True, allow_infinity=True)
 RAD_PER_COUNT = 2 * math.pi / HEDL_5540_COUNTS_PER_TURN
@@ -87,7 +88,7 @@ def test_unwired_channels_read_zero_and_five_encoders_are_refused():
     dec = QuadratureDecoders([hedl_5540()])
     dec.sample([1.0, 2.0, 3.0, 4.0])
     assert dec.read()[1:] == (0, 0, 0)
-    with pytest.raises(ValueError, match="4 decoder channels"):
+    with pytest.raises(ConfigurationError, match="4 decoder channels"):
         QuadratureDecoders([hedl_5540()] * 5)
 
 
@@ -126,7 +127,7 @@ def test_dac_saturates_at_the_reference_either_side():
 def test_dac_writes_zero_for_nan_and_checks_the_channel_count():
     dac = Max525()
     assert dac.write((math.nan, 1.0, 1.0, 1.0))[0] == 0.0
-    with pytest.raises(ValueError, match="4 channels"):
+    with pytest.raises(ConfigurationError, match="4 channels"):
         dac.write((1.0, 2.0))
 
 
@@ -192,7 +193,7 @@ def test_amplifier_nan_input_gives_zero_current_and_is_reported_clamped():
 @pytest.mark.parametrize("bad", [25.01, -0.1, math.nan, math.inf])
 def test_amplifier_refuses_a_limit_above_its_rating(bad):
     amp = CurrentAmplifier(SPBS_GAIN_A_PER_V, SPBS_LIMIT_A)
-    with pytest.raises(ValueError, match="peak rating"):
+    with pytest.raises(ConfigurationError, match="peak rating"):
         amp.set_current_limit(bad)
     assert amp.current_limit_a == SPBS_LIMIT_A
 
@@ -244,9 +245,9 @@ def test_the_continuous_rating_never_folds_back():
 
 
 def test_amplifier_rating_is_checked():
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigurationError):
         AmplifierRating(peak_current_a=10.0, continuous_current_a=12.5)
-    with pytest.raises(ValueError):
+    with pytest.raises(ConfigurationError):
         CurrentAmplifier(gain_a_per_v=0.0)
     assert AMC_25A8.i2t_budget_a2s == pytest.approx((25**2 - 12.5**2) * 2.0)
 
@@ -254,7 +255,7 @@ def test_amplifier_rating_is_checked():
 # ---- motor ----------------------------------------------------------------------------------
 
 
-def test_motor_reproduces_the_seeds_worked_example():
+def test_motor_reproduces_the_spbs_papers_worked_example():
     motor = MotorConfig()
     assert motor.current_a(0.0232) == pytest.approx(1.2, abs=0.005)
     assert motor.terminal_voltage_v(1.2) == pytest.approx(0.4, abs=0.001)
@@ -303,7 +304,7 @@ def test_current_monitor_filter_is_first_order_and_rate_independent():
 
 
 def test_adc_channel_map_is_checked():
-    with pytest.raises(ValueError, match="distinct"):
+    with pytest.raises(ConfigurationError, match="distinct"):
         AdcConfig(gripper_channel=0)
-    with pytest.raises(ValueError, match="distinct"):
+    with pytest.raises(ConfigurationError, match="distinct"):
         AdcConfig(gripper_channel=8)

@@ -4,6 +4,7 @@ packets dropped and counted, NaN zeroing the outputs with its cause in the statu
 from __future__ import annotations
 
 import asyncio
+import errno
 import math
 import socket
 
@@ -11,10 +12,17 @@ import pytest
 
 from das_emulator.board import Board
 from das_emulator.firmware import BoxFirmware, FirmwareConfig
-from das_emulator.servers import BoxEmulator, clock
+from das_emulator.servers import (
+    AddressError,
+    BindError,
+    BoxEmulator,
+    bind_error,
+    check_port,
+    clock,
+)
 from host.management_client import ManagementClient
 from protocol.codes import ErrorCode, FaultCode
-from protocol.errors import RemoteError
+from protocol.errors import ConfigurationError, RemoteError
 from protocol.framing import LENGTH_PREFIX
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 
@@ -168,3 +176,157 @@ async def test_busy_poll_udp_path_answers_and_counts():
     finally:
         sock.close()
         await emulator.close()
+
+
+# ---- hello_reply's device; release and owner loss restore the start-up sizes ---------------
+
+
+async def test_hello_reply_names_the_device(box):
+    ep = box.endpoints
+    async with await ManagementClient.connect(ep.host, ep.mgmt_port) as mc:
+        assert (await mc.hello()).device == "spbs"
+
+
+async def test_release_returns_the_box_to_its_startup_sizes(box):
+    ep = box.endpoints
+    addr = (ep.host, ep.data_port)
+    sock = udp_socket()
+    try:
+        async with await ManagementClient.connect(ep.host, ep.mgmt_port) as mc:
+            await mc.hello()
+            await mc.claim(data_port=sock.getsockname()[1])
+            await mc.configure(rx_bytes=64, tx_bytes=64, mode="lockstep")
+            assert len(await udp_exchange(sock, command(size=64), addr)) == 64
+            await mc.release()
+            status = await mc.status()
+            assert (status.rx_bytes, status.tx_bytes, status.mode) == (8, 16, "lockstep")
+        # the next host, a raw one that knows only the base sizes, is answered
+        assert len(await udp_exchange(sock, command(), addr)) == 8
+    finally:
+        sock.close()
+
+
+async def test_owner_lost_returns_the_box_to_its_startup_sizes():
+    board = Board("spbs", "idle", start_s=clock())
+    firmware = BoxFirmware(board, FirmwareConfig(rx_bytes=12, tx_bytes=18), start_time=clock())
+    emulator = BoxEmulator(firmware)
+    ep = await emulator.start("127.0.0.1", 0, 0)
+    try:
+        owner = await ManagementClient.connect(ep.host, ep.mgmt_port)
+        await owner.hello()
+        await owner.claim()
+        await owner.configure(rx_bytes=64, tx_bytes=64)
+        await owner.close()  # the owner's connection drops
+        async with await ManagementClient.connect(ep.host, ep.mgmt_port) as mc:
+            await mc.hello()
+            for _ in range(200):  # until the box has seen the connection close
+                status = await mc.status()
+                if status.owner is None:
+                    break
+                await asyncio.sleep(0.01)
+            assert (status.rx_bytes, status.tx_bytes) == (12, 18)
+        # over TCP too, a raw host at the start-up sizes is answered
+        reader, writer = await asyncio.open_connection(ep.host, ep.data_port)
+        try:
+            writer.write(command(size=18))
+            assert len(await asyncio.wait_for(reader.readexactly(12), 2.0)) == 12
+        finally:
+            writer.close()
+    finally:
+        await emulator.close()
+
+
+# ---- ports and bind failures: one line naming the address ----------------------------------
+
+
+def new_emulator(**kwargs) -> BoxEmulator:
+    board = Board("spbs", "idle", start_s=clock())
+    return BoxEmulator(BoxFirmware(board, FirmwareConfig(), start_time=clock()), **kwargs)
+
+
+def test_check_port():
+    assert check_port("data port", 0) == 0 and check_port("data port", 65535) == 65535
+    for bad in (-3, 65536, 70000, True, 5005.0, "5005"):
+        with pytest.raises(ConfigurationError, match=r"is not a port number \(0\.\.65535"):
+            check_port("data port", bad)
+
+
+@pytest.mark.parametrize(
+    ("port", "mgmt_port", "words"),
+    [
+        (70000, None, "data port 70000 is not a port number"),
+        (-3, 0, "data port -3 is not a port number"),
+        (0, 70000, "management port 70000 is not a port number"),
+        (0, -1, "management port -1 is not a port number"),
+        (65535, None, "leaves no port \\+ 1 for management"),
+        (5005, 5005, "must differ from the data port"),
+    ],
+)
+async def test_ports_out_of_range_are_configuration_errors(port, mgmt_port, words):
+    emulator = new_emulator()
+    with pytest.raises(ConfigurationError, match=words):
+        await emulator.start("127.0.0.1", port, mgmt_port)
+    assert emulator.endpoints is None
+
+
+def _free_port_taken(kind: int) -> socket.socket:
+    s = socket.socket(socket.AF_INET, kind)
+    s.bind(("127.0.0.1", 0))
+    if kind == socket.SOCK_STREAM:
+        s.listen()
+    return s
+
+
+@pytest.mark.parametrize("busy_poll", [False, True])
+@pytest.mark.parametrize("kind", [socket.SOCK_DGRAM, socket.SOCK_STREAM])
+async def test_a_data_port_in_use_is_a_bind_error_naming_it(kind, busy_poll):
+    taken = _free_port_taken(kind)
+    port = taken.getsockname()[1]
+    try:
+        with pytest.raises(BindError) as info:
+            await new_emulator(busy_poll=busy_poll).start("127.0.0.1", port, 0)
+        message = str(info.value)
+        assert not isinstance(info.value, ConfigurationError)  # exit 1: the port is busy
+        assert f"127.0.0.1:{port}" in message and "in use" in message
+        assert "data port" in message and "\n" not in message
+    finally:
+        taken.close()
+    # nothing was left bound by the failed start
+    emulator = new_emulator(busy_poll=busy_poll)
+    ep = await emulator.start("127.0.0.1", port, 0)
+    assert ep.data_port == port
+    await emulator.close()
+
+
+async def test_a_management_port_in_use_is_a_bind_error_naming_it():
+    taken = _free_port_taken(socket.SOCK_STREAM)
+    port = taken.getsockname()[1]
+    try:
+        with pytest.raises(BindError, match=f"management port \\(tcp 127.0.0.1:{port}\\)"):
+            await new_emulator().start("127.0.0.1", 0, port)
+    finally:
+        taken.close()
+
+
+@pytest.mark.parametrize("busy_poll", [False, True])
+@pytest.mark.parametrize(
+    ("host", "words"),
+    [("192.0.2.1", "not an address of this machine"), ("host.invalid", "unknown host")],
+)
+async def test_an_address_that_cannot_be_bound_is_a_configuration_error(host, words, busy_poll):
+    with pytest.raises(AddressError, match=words) as info:
+        await new_emulator(busy_poll=busy_poll).start(host, 0, 0)
+    assert isinstance(info.value, ConfigurationError)  # exit 2: change the argument
+    assert host in str(info.value) and "\n" not in str(info.value)
+
+
+def test_bind_error_reads_the_errno_an_event_loop_wraps():
+    wrapped = OSError("could not bind to local_addr ('127.0.0.1', 5005)")
+    wrapped.__cause__ = OSError(errno.EADDRINUSE, "Address already in use")
+    err = bind_error(wrapped, "data", "udp", "127.0.0.1", 5005)
+    assert type(err) is BindError
+    assert str(err).startswith("cannot bind the data port (udp 127.0.0.1:5005): address already")
+    err = bind_error(OSError(errno.EADDRNOTAVAIL, "x"), "management", "tcp", "::2", 5006)
+    assert isinstance(err, AddressError) and "(tcp [::2]:5006)" in str(err)
+    err = bind_error(OSError(errno.EACCES, "x"), "data", "tcp", "127.0.0.1", 80)
+    assert isinstance(err, ConfigurationError) and "permission denied" in str(err)

@@ -36,7 +36,7 @@ def test_sizes_cover_the_benchmark_and_more():
         assert sample_layout(rx).size == rx and control_layout(tx).size == tx
 
 
-def test_base_packets_are_the_seeds():
+def test_base_packets_are_the_spbs_papers():
     assert SAMPLE_BASE.format == ">4h" and SAMPLE_BASE.size == 8
     assert CONTROL_BASE.format == ">4f" and CONTROL_BASE.size == 16
     raw = SAMPLE_BASE.pack(1, -2, 32767, -32768)

@@ -61,6 +61,7 @@ EXAMPLES = [
     ClearFault(),
     Stop(),
     HelloReply(box="emulator"),
+    HelloReply(box="emulator", device="spbs"),
     Configured(24, 24, "lockstep", 1000.0, 0.02, (5.0, 5.0, 5.0, 5.0)),
     Ack("claim"),
     AdcReading(codes=(0, 4095, 2048, 0, 0, 0, 0, 0), volts=(0.0, 5.0, 2.5, 0, 0, 0, 0, 0)),
@@ -198,3 +199,20 @@ def test_frames_are_length_prefixed_msgpack_maps():
     body = raw[4:]
     assert raw == frame_body(body)
     assert msgpack.unpackb(body) == {"type": "claim", "id": 9, "data_port": None}
+
+
+def test_hello_reply_names_the_device_or_nil():
+    """``device`` is the box's device name; a box that omits it (a real box that does not
+    know it) decodes to None; anything but a string or nil is refused, naming the field."""
+    base = {"type": "hello_reply", "id": 1, "version": [1, 0], "box": "das"}
+    assert decode_body(msgpack.packb(base)).message.device is None
+    assert decode_body(msgpack.packb({**base, "device": None})).message.device is None
+    assert decode_body(msgpack.packb({**base, "device": "hiphad"})).message.device == "hiphad"
+    for bad in (5, True, ["spbs"], {"name": "spbs"}):
+        with pytest.raises(RemoteProtocolError, match="device") as info:
+            decode_body(msgpack.packb({**base, "device": bad}))
+        assert info.value.code == ErrorCode.BAD_VALUE
+    with pytest.raises(LocalProtocolError, match="device"):
+        HelloReply(device=5)  # type: ignore[arg-type]
+    body = msgpack.unpackb(encode_message(HelloReply(device="planar3"), 2)[4:])
+    assert body["device"] == "planar3"
