@@ -1,4 +1,7 @@
-"""Device models for every device of the seed papers, behind one interface (``base``)."""
+"""Device models for every device of the five papers (docs/papers.md), behind one interface
+(``base``); device families are pluggable (``register_family``, the ``hapticnet.devices``
+entry-point group) and parameter files are read with messages naming the file and the key
+(``params_common``)."""
 
 from devices.base import (
     ActuatorSpec,
@@ -12,10 +15,21 @@ from devices.base import (
     SingularityError,
     UnknownDeviceError,
 )
-from devices.registry import DEFAULT_DEVICE, available_devices, load_device, read_params
+from devices.params_common import ParamError, Params, parse_joints
+from devices.registry import (
+    DEFAULT_DEVICE,
+    ENTRY_POINT_GROUP,
+    available_devices,
+    family_class,
+    known_families,
+    load_device,
+    read_params,
+    register_family,
+)
 
 __all__ = [
     "DEFAULT_DEVICE",
+    "ENTRY_POINT_GROUP",
     "ActuatorSpec",
     "CountUnwrapper",
     "DeviceError",
@@ -24,9 +38,15 @@ __all__ = [
     "ForwardSolution",
     "JointLimitError",
     "NoValidSolutionError",
+    "ParamError",
+    "Params",
     "SingularityError",
     "UnknownDeviceError",
     "available_devices",
+    "family_class",
+    "known_families",
     "load_device",
+    "parse_joints",
     "read_params",
+    "register_family",
 ]

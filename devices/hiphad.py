@@ -59,7 +59,7 @@ from devices.base import (
     NoValidSolutionError,
 )
 from devices.homing import Homing, HomingConfig, HomingResult
-from devices.params_common import parse_joints
+from devices.params_common import Params, parse_joints
 
 #: standard gravity, m/s^2; the default gravity vector is (0, 0, -STANDARD_GRAVITY) (-u_3)
 STANDARD_GRAVITY = 9.80665
@@ -213,12 +213,23 @@ class Hiphad(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> Hiphad:
-        encoders, actuators, limits = parse_joints(params)
-        geometry = HiphadGeometry(**{k: float(v) for k, v in params["geometry"].items()})
-        m = dict(params["masses"])
-        gravity = tuple(float(g) for g in m.pop("gravity_m_s2", (0.0, 0.0, -STANDARD_GRAVITY)))
-        masses = HiphadMasses(**{k: float(v) for k, v in m.items()}, gravity_m_s2=gravity)
-        homing = HomingConfig(**{k: float(v) for k, v in params.get("homing", {}).items()})
+        """Build from a parameter table (see ``params/hiphad.toml``); ParamError names the
+        key."""
+        p = Params.top(params)
+        encoders, actuators, limits = parse_joints(p, cls.n_joints)
+        geo = p.table_of("geometry")
+        lengths = {k: {"positive": True} for k in ("l1_m", "l4_m", "l5_m")}
+        geometry = HiphadGeometry(**geo.fields(HiphadGeometry, **lengths))
+        geo.finish()
+        m = p.table_of("masses")
+        kg = {f.name: {"nonnegative": True} for f in dataclasses.fields(HiphadMasses)
+              if f.name.endswith("_kg")}  # fmt: skip
+        masses = HiphadMasses(**m.fields(HiphadMasses, **kg))
+        m.finish()
+        h = p.table_of("homing", {})
+        homing = HomingConfig(**h.fields(HomingConfig))
+        h.finish()
+        p.finish()
         return cls(encoders, actuators, limits, geometry, masses, homing)
 
     def _check_assembly_mode(self) -> None:
@@ -292,14 +303,18 @@ class Hiphad(DeviceModel):
 
     def joint_torques(self, q: Sequence[float], force: Sequence[float]) -> tuple[float, ...]:
         """Motor torques that make the platform push with ``force`` (N): tau_i = l1
-        cos(theta_i1) F_i (J^T F with the diagonal J). Plain floats, hot path. No fade-out:
-        inside the +/-68 deg limits the condition number is at most 1/cos(68 deg) = 2.7."""
+        cos(theta_i1) F_i (J^T F with the diagonal J), faded out near a singularity like every
+        device (``force_scale`` of cond(J) = max |cos| / min |cos|). Inside the +/-68 deg
+        limits cond(J) is at most 1/cos(68 deg) = 2.7, so the fade only acts on a joint driven
+        past its limit towards +/-90 deg. Plain floats, hot path."""
         l1 = self.geometry.l1_m
-        return (
-            l1 * math.cos(q[0]) * force[0],
-            l1 * math.cos(q[1]) * force[1],
-            l1 * math.cos(q[2]) * force[2],
-        )
+        c0, c1, c2 = math.cos(q[0]), math.cos(q[1]), math.cos(q[2])
+        a0, a1, a2 = abs(c0), abs(c1), abs(c2)
+        lo, hi = min(a0, a1, a2), max(a0, a1, a2)
+        k = l1
+        if hi > self.condition_fade_start * lo:
+            k = l1 * self.force_scale(hi / lo if lo > 0.0 else math.inf)
+        return (k * c0 * force[0], k * c1 * force[1], k * c2 * force[2])
 
     # ---- passive joints, eq. (5)-(7) -----------------------------------------------------------
 

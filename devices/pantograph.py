@@ -42,7 +42,7 @@ from devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from devices.params_common import parse_joints
+from devices.params_common import ParamError, Params, parse_joints
 
 Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 
@@ -257,6 +257,20 @@ class ResolutionMap:
     resolution_m: np.ndarray
 
 
+def read_workspace_mm(p: Params, name: str) -> WorkspaceRectangle:
+    """The rectangle of table ``name`` (``x_left``, ``x_right``, ``y_bottom``, ``y_top`` in
+    mm) of a parameter file, in m."""
+    ws = p.table_of(name)
+    x_left, x_right = ws.number("x_left"), ws.number("x_right")
+    y_bottom, y_top = ws.number("y_bottom"), ws.number("y_top")
+    ws.finish()
+    if not x_left < x_right:
+        raise ParamError(ws.key("x_left"), f"must be < x_right, got {x_left:g} and {x_right:g}")
+    if not y_bottom < y_top:
+        raise ParamError(ws.key("y_bottom"), f"must be < y_top, got {y_bottom:g} and {y_top:g}")
+    return WorkspaceRectangle(x_left * 1e-3, x_right * 1e-3, y_bottom * 1e-3, y_top * 1e-3)
+
+
 class Pantograph(DeviceModel):
     """The Pantograph Mk-II device model: joints (theta1, theta5), tip (x3, y3) in metres."""
 
@@ -281,16 +295,13 @@ class Pantograph(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> Pantograph:
-        """Build from a parameter table (see ``params/pantograph.toml``)."""
-        links = FiveBarLinks(*(float(a) * 1e-3 for a in params["links_mm"]))
-        ws = params["workspace_mm"]
-        workspace = WorkspaceRectangle(
-            float(ws["x_left"]) * 1e-3,
-            float(ws["x_right"]) * 1e-3,
-            float(ws["y_bottom"]) * 1e-3,
-            float(ws["y_top"]) * 1e-3,
-        )
-        encoders, actuators, limits = parse_joints(params)
+        """Build from a parameter table (see ``params/pantograph.toml``); ParamError names
+        the key."""
+        p = Params.top(params)
+        links = FiveBarLinks(*(a * 1e-3 for a in p.numbers("links_mm", 5, positive=True)))
+        workspace = read_workspace_mm(p, "workspace_mm")
+        encoders, actuators, limits = parse_joints(p, cls.n_joints)
+        p.finish()
         return cls(links, workspace, encoders, actuators, limits, name=params.get("name"))
 
     # ---- kinematics ---------------------------------------------------------------------

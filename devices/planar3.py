@@ -43,7 +43,7 @@ from devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from devices.params_common import parse_joints
+from devices.params_common import ParamError, Params, check_numbers, parse_joints
 
 #: Table II's coefficients are per degree per second and in milliamps
 _MA = 1e-3
@@ -157,26 +157,56 @@ class Planar3R(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> Planar3R:
-        encoders, actuators, limits = parse_joints(params)
-        geo = params["geometry"]
-        fr = params["friction"]
-        friction = FrictionModel.from_table(fr["c1_ma_per_deg_s"], fr["c2_ma"])
-        ik = dict(params.get("ik", {}))
-        if "seeds_deg" in ik:
-            ik["seeds_rad"] = tuple(
-                tuple(math.radians(float(x)) for x in seed) for seed in ik.pop("seeds_deg")
+        """Build from a parameter table (see ``params/planar3.toml``); ParamError names the
+        key."""
+        p = Params.top(params)
+        encoders, actuators, limits = parse_joints(p, cls.n_joints)
+        geo = p.table_of("geometry")
+        links = geo.numbers("link_lengths_m", 3, positive=True)
+        radius = geo.number("workspace_radius_m", positive=True)
+        geo.finish()
+        if radius > sum(links):
+            raise ParamError(
+                "geometry.workspace_radius_m",
+                f"must be within the arm's reach {sum(links):g} m, got {radius:g}",
             )
-        if "joint_weights" in ik:
-            ik["joint_weights"] = tuple(float(w) for w in ik["joint_weights"])
-        return cls(
-            encoders,
-            actuators,
-            limits,
-            tuple(float(l) for l in geo["link_lengths_m"]),
-            float(geo["workspace_radius_m"]),
-            friction,
-            DlsSettings(**ik),
+        fr = p.table_of("friction")
+        friction = FrictionModel.from_table(
+            fr.numbers("c1_ma_per_deg_s", cls.n_joints, nonnegative=True),
+            fr.numbers("c2_ma", cls.n_joints, nonnegative=True),
         )
+        fr.finish()
+        ik = p.table_of("ik", {})
+        settings = ik.fields(
+            DlsSettings,
+            exclude=("seeds_rad",),
+            joint_weights={"positive": True},
+            damping_m={"positive": True},
+            max_step_m={"positive": True},
+            tolerance_m={"positive": True},
+            max_iterations={"minimum": 1},
+            stall_iterations={"minimum": 1},
+        )
+        if ik.has("seeds_deg"):
+            raw = ik.table["seeds_deg"]
+            if not isinstance(raw, list) or not raw:
+                raise ParamError(ik.key("seeds_deg"), "must be an array of [q0, q1, q2] arrays")
+            settings["seeds_rad"] = tuple(
+                tuple(math.radians(x) for x in check_numbers(ik.key(f"seeds_deg[{i}]"), seed, 3))
+                for i, seed in enumerate(raw)
+            )
+        ik.finish()
+        dls = DlsSettings(**settings)
+        for i, seed in enumerate(dls.seeds_rad):
+            for j, (x, (lo, hi)) in enumerate(zip(seed, limits, strict=True)):
+                if not lo <= x <= hi:
+                    raise ParamError(
+                        ik.key(f"seeds_deg[{i}][{j}]"),
+                        f"= {math.degrees(x):g} deg is outside joints[{j}]'s limits "
+                        f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg",
+                    )
+        p.finish()
+        return cls(encoders, actuators, limits, links, radius, friction, dls)
 
     # ---- kinematics: appendix 1 and 2 -----------------------------------------------------
 

@@ -70,7 +70,7 @@ from devices.base import (
     NoValidSolutionError,
     SingularityError,
 )
-from devices.params_common import parse_joints
+from devices.params_common import ParamError, Params, parse_joints
 
 # ---- geometry of the family (section 2.1) -------------------------------------------------
 
@@ -432,11 +432,11 @@ class SPBS(DeviceModel):
             raise DeviceError(f"{name}: handle_length_m must be positive, got {handle_length_m}")
         if encoders[3].metres_per_turn is None:
             raise DeviceError(
-                f"{name}: joint 4 (the handle's prismatic axis) needs metres_per_turn"
+                f"{name}: joint q3 (the handle's prismatic axis d) needs metres_per_turn"
             )
         for i in range(3):
             if encoders[i].metres_per_turn is not None:
-                raise DeviceError(f"{name}: joint {i + 1} is revolute; remove metres_per_turn")
+                raise DeviceError(f"{name}: joint q{i} is revolute; remove metres_per_turn")
         self.name = name
         self.handle_length_m = float(handle_length_m)
         if condition_fade_start is not None:
@@ -457,16 +457,42 @@ class SPBS(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> SPBS:
-        encoders, actuators, limits = parse_joints(params)
-        singular = params.get("singularity", {})
+        """Build from a parameter table (see ``params/spbs.toml``); ParamError names the key."""
+        p = Params.top(params)
+        encoders, actuators, limits = parse_joints(p, cls.n_joints)
+        if encoders[3].metres_per_turn is None:
+            raise ParamError(
+                "joints[3].metres_per_turn",
+                "is missing (required: joints[3] is the handle's prismatic axis d)",
+            )
+        for i in range(3):
+            if encoders[i].metres_per_turn is not None:
+                raise ParamError(
+                    f"joints[{i}].metres_per_turn",
+                    f"must not be given: joints[{i}] (theta{i + 1}) is revolute",
+                )
+        singular = p.table_of("singularity", {})
+        fade = singular.number("condition_fade_start", None)
+        limit = singular.number("condition_limit", None)
+        singular.finish()
+        fade_start = cls.condition_fade_start if fade is None else fade
+        condition_limit = cls.condition_limit if limit is None else limit
+        if not 1.0 <= fade_start < condition_limit:
+            raise ParamError(
+                "singularity",
+                f"needs 1 <= condition_fade_start < condition_limit, got {fade_start:g} and "
+                f"{condition_limit:g}",
+            )
+        handle = p.number("handle_length_m", DEFAULT_HANDLE_LENGTH_M, positive=True)
+        p.finish()
         return cls(
             encoders,
             actuators,
             limits,
-            handle_length_m=float(params.get("handle_length_m", DEFAULT_HANDLE_LENGTH_M)),
+            handle_length_m=handle,
             name=str(params.get("name", "spbs")),
-            condition_fade_start=singular.get("condition_fade_start"),
-            condition_limit=singular.get("condition_limit"),
+            condition_fade_start=fade,
+            condition_limit=limit,
         )
 
     # ---- orientation -------------------------------------------------------------------

@@ -20,8 +20,8 @@ two pantographs face each other in parallel planes and the bar can turn a full c
   on the handle (section "Actuation and Sensing").
 
 Joint order: (theta1, theta5) of pantograph A, then (theta1, theta5) of pantograph B. Each
-pantograph's angles are measured in its own base frame (the seed-001 frame), placed in the
-device frame by a ``Mount``.
+pantograph's angles are measured in its own base frame (the Pantograph Mk-II paper's frame),
+placed in the device frame by a ``Mount``.
 
 The observer needs the pantograph's joint-space dynamics D_p, C_p of eq (1). The paper does not
 give them; ``FiveBarDynamics`` is the usual lumped model: each proximal link (with its motor
@@ -47,8 +47,14 @@ from devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from devices.pantograph import FiveBarLinks, Matrix2, WorkspaceRectangle, condition_2x2
-from devices.params_common import parse_joints
+from devices.pantograph import (
+    FiveBarLinks,
+    Matrix2,
+    WorkspaceRectangle,
+    condition_2x2,
+    read_workspace_mm,
+)
+from devices.params_common import Params, parse_joints
 
 #: step of the central difference that gives dJ/dt along the joint velocity (rad)
 JDOT_STEP_RAD = 1e-6
@@ -388,39 +394,48 @@ class TwinPantograph(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> TwinPantograph:
-        """Build from a parameter table (see ``params/twin_pantograph.toml``)."""
+        """Build from a parameter table (see ``params/twin_pantograph.toml``); ParamError
+        names the key."""
+        p = Params.top(params)
 
-        def mounted(table: dict[str, Any]) -> MountedPantograph:
-            x_mm, y_mm = table["mount_mm"]
+        def mounted(name: str) -> MountedPantograph:
+            table = p.table_of(name)
+            links = table.numbers("links_mm", 5, positive=True)
+            x_mm, y_mm = table.numbers("mount_mm", 2)
+            mount_deg = table.number("mount_deg")
+            table.finish()
             return MountedPantograph(
-                FiveBarLinks(*(float(a) * 1e-3 for a in table["links_mm"])),
-                Mount(float(x_mm) * 1e-3, float(y_mm) * 1e-3, math.radians(table["mount_deg"])),
+                FiveBarLinks(*(a * 1e-3 for a in links)),
+                Mount(x_mm * 1e-3, y_mm * 1e-3, math.radians(mount_deg)),
             )
 
-        ws = params["handle_workspace_mm"]
-        dyn = params["dynamics"]
-        obs = params.get("observer", {})
-        encoders, actuators, limits = parse_joints(params)
+        panto_a, panto_b = mounted("pantograph_a"), mounted("pantograph_b")
+        bar_length_m = p.number("bar_length_mm", positive=True) * 1e-3
+        workspace = read_workspace_mm(p, "handle_workspace_mm")
+        dyn = p.table_of("dynamics")
+        dynamics = FiveBarDynamics(
+            dyn.number("proximal_inertia_kgm2", nonnegative=True),
+            dyn.number("elbow_mass_kg", nonnegative=True),
+            dyn.number("tip_mass_kg", nonnegative=True),
+        )
+        dyn.finish()
+        obs = p.table_of("observer", {})
+        bandwidth_hz = obs.number("bandwidth_hz", 10.0, positive=True)
+        damping = obs.number("damping", 1.0, positive=True)
+        obs.finish()
+        encoders, actuators, limits = parse_joints(p, cls.n_joints)
+        p.finish()
         return cls(
-            mounted(params["pantograph_a"]),
-            mounted(params["pantograph_b"]),
-            float(params["bar_length_mm"]) * 1e-3,
-            WorkspaceRectangle(
-                float(ws["x_left"]) * 1e-3,
-                float(ws["x_right"]) * 1e-3,
-                float(ws["y_bottom"]) * 1e-3,
-                float(ws["y_top"]) * 1e-3,
-            ),
-            FiveBarDynamics(
-                float(dyn["proximal_inertia_kgm2"]),
-                float(dyn["elbow_mass_kg"]),
-                float(dyn["tip_mass_kg"]),
-            ),
+            panto_a,
+            panto_b,
+            bar_length_m,
+            workspace,
+            dynamics,
             encoders,
             actuators,
             limits,
-            observer_bandwidth_hz=float(obs.get("bandwidth_hz", 10.0)),
-            observer_damping=float(obs.get("damping", 1.0)),
+            observer_bandwidth_hz=bandwidth_hz,
+            observer_damping=damping,
             name=params.get("name"),
         )
 

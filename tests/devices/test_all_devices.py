@@ -181,13 +181,23 @@ def test_missing_parameter_file_is_an_unknown_device(tmp_path):
     ("text", "message"),
     [
         ("family = 'spbs'\n[[joints]\n", "not valid TOML"),
-        ("family = 'warp_drive'\n", "unknown family"),
-        ("family = 'spbs'\nname = 'broken'\n", "bad or missing parameter"),
+        ("family = 'warp_drive'\n", "unknown device family 'warp_drive'; known families: "),
+        ("family = 'spbs'\nname = 'broken'\n", r"joints is missing \(required\)"),
+        ("", "no 'family' key; known families: hiphad, pantograph, planar3, spbs"),
     ],
-    ids=["syntax", "family", "missing-joints"],
+    ids=["syntax", "family", "missing-joints", "empty"],
 )
 def test_a_bad_toml_file_is_a_device_error(tmp_path, text, message):
     path = tmp_path / "bad.toml"
     path.write_text(text)
-    with pytest.raises(DeviceError, match=message):
+    with pytest.raises(DeviceError, match=message) as info:
         load_device(path)
+    assert str(info.value).startswith(f"{path}: ")
+
+
+def test_a_loaded_model_is_named_after_its_file(tmp_path):
+    for name in DEVICES:
+        path = tmp_path / f"my_{name}.toml"
+        path.write_text((PARAMS_DIR / f"{name}.toml").read_text().replace('name = "spbs"\n', ""))
+        device = load_device(path)
+        assert device.name == f"my_{name}" == device.params["name"]

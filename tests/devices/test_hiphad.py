@@ -108,6 +108,23 @@ def test_joint_torques_do_the_virtual_work_of_the_force(dev):
 # ---- passive joints, eq. (5)-(7) ----------------------------------------------------------
 
 
+def test_joint_torques_fade_out_near_a_singularity_as_force_scale_says(dev):
+    """The loop calls joint_torques; near theta = 90 deg (past the limit) it must apply the
+    fade-out that force_scale(condition_number) reports, down to zero at the singularity."""
+    force = (1.0, -2.0, 3.0)
+    l1 = dev.geometry.l1_m
+    for deg in (0.0, 60.0, 89.0, 89.5, 89.9, 90.0):
+        q = (math.radians(deg), 0.2, -0.1)
+        scale = dev.force_scale(dev.condition_number(q))
+        unscaled = [l1 * math.cos(t) * f for t, f in zip(q, force, strict=True)]
+        assert dev.joint_torques(q, force) == pytest.approx(
+            [scale * t for t in unscaled], rel=1e-12, abs=1e-18
+        )
+    assert dev.force_scale(dev.condition_number((math.pi / 2, 0.0, 0.0))) == 0.0
+    assert dev.joint_torques((math.pi / 2, 0.0, 0.0), force) == (0.0, 0.0, 0.0)
+    assert 0.0 < dev.force_scale(dev.condition_number((math.radians(89.5), 0.0, 0.0))) < 1.0
+
+
 def test_passive_angles_close_every_limb_loop(dev):
     cp = dev.geometry.cp_m
     for q in corners_and_samples(dev):

@@ -336,15 +336,15 @@ def test_bad_parameters_are_device_errors():
     from devices.registry import read_params
 
     params = read_params("spbs")
-    with pytest.raises(DeviceError, match="handle_length_m"):
+    with pytest.raises(DeviceError, match=r"^handle_length_m must be a number > 0, got -1\.0$"):
         SPBS.from_params({**params, "handle_length_m": -1.0})
     joints = [dict(j) for j in params["joints"]]
     del joints[3]["metres_per_turn"]
-    with pytest.raises(DeviceError, match="metres_per_turn"):
+    with pytest.raises(DeviceError, match=r"^joints\[3\]\.metres_per_turn is missing"):
         SPBS.from_params({**params, "joints": joints})
-    with pytest.raises(DeviceError, match="expected 4"):
+    with pytest.raises(DeviceError, match=r"^joints must be 4 \[\[joints\]\] tables, got 3$"):
         SPBS.from_params({**params, "joints": params["joints"][:3]})
-    with pytest.raises(DeviceError, match="condition_fade_start"):
+    with pytest.raises(DeviceError, match="condition_fade_start < condition_limit, got 600"):
         SPBS.from_params({**params, "singularity": {"condition_fade_start": 600.0}})
 
 
