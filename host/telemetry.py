@@ -3,48 +3,18 @@ cycle for the recorder, and a ``LoopSnapshot`` a few tens of times a second for 
 and the final report. The loop only appends tuples and swaps a reference; readers never block
 it.
 
-Record columns are fixed whatever the device (4 counts, 4 joints, 3 tip and force components,
-4 torques), unused ones NaN, so that every recording has the same format (docs: README,
-"Recordings").
+The record columns and their units are the recording format's (``runtime.recording``, README
+"Recordings"): fixed whatever the device, unused ones NaN. They are re-exported here for the
+code that knows them from this module.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-#: columns of a recording, in order (SI units: s, counts, rad or m, m, N, N*m or N, us)
-RECORD_COLUMNS: tuple[str, ...] = (
-    "t",
-    "count0",
-    "count1",
-    "count2",
-    "count3",
-    "q0",
-    "q1",
-    "q2",
-    "q3",
-    "tip_x",
-    "tip_y",
-    "tip_z",
-    "force_x",
-    "force_y",
-    "force_z",
-    "tau0",
-    "tau1",
-    "tau2",
-    "tau3",
-    "rtt_us",
-)
-#: units of each column, for headers and plots
-RECORD_UNITS: dict[str, str] = {
-    "t": "s",
-    **{f"count{i}": "counts" for i in range(4)},
-    **{f"q{i}": "rad or m" for i in range(4)},
-    **{f"tip_{a}": "m" for a in "xyz"},
-    **{f"force_{a}": "N" for a in "xyz"},
-    **{f"tau{i}": "N*m or N" for i in range(4)},
-    "rtt_us": "us",
-}
+# re-exported: the format's columns and units, in the order the controller's rows have
+from runtime.recording import RECORD_COLUMNS as RECORD_COLUMNS
+from runtime.recording import RECORD_UNITS as RECORD_UNITS
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,6 +50,10 @@ class LoopSnapshot:
     force: tuple[float, ...] = ()
     torques: tuple[float, ...] = ()
     torque_limits: tuple[float, ...] = ()
+    #: per joint: "N*m" for a revolute joint, "N" for a prismatic one
+    joint_units: tuple[str, ...] = ()
+    #: per motor, motor side (N*m): ``torque_limits`` are these through the transmission
+    motor_torque_limits: tuple[float, ...] = ()
     clamped: bool = False
     fault: str | None = None
     transport: str = "udp"

@@ -1,35 +1,47 @@
-"""Recorder and read_recording (host/recorder.py): round trips in both formats, the hot-path
-append keeps exactly what it was given, errors name the file and the reason, and a recording
-is usable as the emulator's ``replay:FILE`` operator input."""
+"""The recording format (runtime/recording.py) and the host's Recorder (host/recorder.py):
+round trips in both formats, the hot-path append keeps exactly what it was given, ``t`` starts
+at 0 with the clock's start in the metadata, no file for no rows, no silent overwrite, errors
+name the file and never echo a binary file or advise unpickling, and a recording is usable as
+the emulator's ``replay:FILE`` operator input."""
 
 from __future__ import annotations
 
 import inspect
 import math
 import os
+import socket
+import subprocess
+import sys
+import zipfile
 from pathlib import Path
 
 import numpy as np
 import pytest
 
-from host.recorder import (
-    CHUNK_ROWS,
+import host.telemetry
+import runtime.recording
+from host.recorder import CHUNK_ROWS, T0_KEY, Recorder
+from protocol.errors import ConfigurationError, HapticError
+from runtime.recording import (
     FORMAT_TAG,
-    Recorder,
+    RECORD_COLUMNS,
+    RECORD_UNITS,
     RecordingError,
+    RecordingExistsError,
     read_recording,
     write_recording,
 )
-from host.telemetry import RECORD_COLUMNS, RECORD_UNITS
-from protocol.errors import HapticError
 
 N_COLS = len(RECORD_COLUMNS)
 META = {"device": "spbs", "scene": "wall", "transport": "udp", "rate_hz": 1000}
+#: a perf_counter-like clock value for the first row
+T0 = 81234.5678
 
 
-def make_row(i: int) -> tuple:
-    """A row whose every value is distinct and awkward in decimal (exact round trip needed)."""
-    t = i * 1e-3
+def make_row(i: int, t0: float = T0) -> tuple:
+    """A row whose every value is distinct and awkward in decimal (exact round trip needed),
+    in the controller's order: (now, count0..3, q0..3, tip, force, tau0..3, rtt_us)."""
+    t = t0 + i * 1e-3
     counts = tuple(float((i * 7 + k) % 65536) for k in range(4))
     q = (0.1 * i / 3, -0.2 * i / 7, math.pi * i / 1e4, float("nan"))
     tip = (0.35 * math.cos(i / 100), 0.05 * math.sin(i / 100), 0.02 + 1e-7 * i)
@@ -38,11 +50,25 @@ def make_row(i: int) -> tuple:
     return (t, *counts, *q, *tip, *force, *tau, 74.25 + i % 13)
 
 
+def expected_array(rows: list[tuple]) -> np.ndarray:
+    """The rows as the file must hold them: t relative to the first row."""
+    expected = np.array(rows, dtype=np.float64)
+    expected[:, 0] -= expected[0, 0]
+    return expected
+
+
 def assert_rows_equal(columns: dict[str, np.ndarray], rows: list[tuple]) -> None:
     assert list(columns) == list(RECORD_COLUMNS)
-    expected = np.array(rows, dtype=np.float64)
     got = np.column_stack([columns[c] for c in RECORD_COLUMNS])
-    np.testing.assert_array_equal(got, expected)  # NaN == NaN here; bit-exact otherwise
+    np.testing.assert_array_equal(got, expected_array(rows))  # NaN == NaN; bit-exact otherwise
+
+
+def test_the_format_is_defined_once_and_host_telemetry_re_exports_it() -> None:
+    assert host.telemetry.RECORD_COLUMNS is runtime.recording.RECORD_COLUMNS
+    assert host.telemetry.RECORD_UNITS is runtime.recording.RECORD_UNITS
+    assert RECORD_COLUMNS[:5] == ("t", "count0", "count1", "count2", "count3")
+    assert RECORD_COLUMNS[5:9] == ("q0", "q1", "q2", "q3")
+    assert RECORD_COLUMNS[-1] == "rtt_us" and set(RECORD_UNITS) == set(RECORD_COLUMNS)
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
@@ -54,39 +80,68 @@ def test_round_trip_many_rows_and_metadata(tmp_path: Path, suffix: str) -> None:
         for row in rows:
             rec.append(row)
         assert len(rec) == n
-    assert rec.closed and path.is_file()
-    columns, metadata = read_recording(path)
+    assert rec.closed and rec.written == path and path.is_file()
+    metadata, columns = read_recording(path)
     assert_rows_equal(columns, rows)
     assert metadata["format"] == FORMAT_TAG
     assert {k: metadata[k] for k in META} == {k: str(v) for k, v in META.items()}
-    assert "start_time" in metadata
+    assert "started" in metadata
     assert metadata["units"].split(",") == [RECORD_UNITS[c] for c in RECORD_COLUMNS]
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_t_starts_at_zero_and_the_clock_start_is_kept(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"run{suffix}"
+    rows = [make_row(i) for i in range(5)]
+    with Recorder(path, {"started": "2024-01-01T00:00:00+00:00"}) as rec:
+        for row in rows:
+            rec.append(row)
+    metadata, columns = read_recording(path)
+    assert columns["t"][0] == 0.0
+    np.testing.assert_array_equal(columns["t"], np.array([r[0] for r in rows]) - rows[0][0])
+    assert float(metadata[T0_KEY]) == rows[0][0]  # exact: repr round-trips
+    assert metadata["started"] == "2024-01-01T00:00:00+00:00"
+    # the rest of the row is untouched, in the controller's order
+    assert columns["count0"][1] == rows[1][1] and columns["rtt_us"][4] == rows[4][-1]
+    assert columns["q2"][3] == rows[3][7] and columns["tip_z"][2] == rows[2][11]
 
 
 def test_csv_layout_is_metadata_then_header_then_rows(tmp_path: Path) -> None:
     path = tmp_path / "run.csv"
-    with Recorder(path, {"device": "spbs", "start_time": "2024-01-01T00:00:00+00:00"}) as rec:
-        rec.append(make_row(1))
-        rec.append(make_row(2))
+    with Recorder(path, {"device": "spbs", "started": "2024-01-01T00:00:00+00:00"}) as rec:
+        rec.append(make_row(1, t0=0.0))
+        rec.append(make_row(2, t0=0.0))
     lines = path.read_text().splitlines()
     assert lines[0] == f"# format: {FORMAT_TAG}"
     assert lines[1] == "# device: spbs"
-    assert lines[2] == "# start_time: 2024-01-01T00:00:00+00:00"
-    assert lines[3].startswith("# units: s,counts,")
-    assert lines[4] == ",".join(RECORD_COLUMNS)
-    assert len(lines) == 7
-    assert lines[5].split(",")[0] == "0.001" and lines[5].split(",")[8] == "nan"
+    assert lines[2] == "# started: 2024-01-01T00:00:00+00:00"
+    assert lines[3] == f"# {T0_KEY}: 0.001"
+    assert lines[4].startswith("# units: s,counts,")
+    assert lines[5] == ",".join(RECORD_COLUMNS)
+    assert len(lines) == 8
+    assert lines[6].split(",")[0] == "0.0" and lines[6].split(",")[8] == "nan"
+    assert lines[7].split(",")[0] == "0.001"
 
 
-def test_empty_recording_round_trips(tmp_path: Path) -> None:
-    for suffix in (".csv", ".npz"):
-        path = tmp_path / f"empty{suffix}"
-        with Recorder(path, META):
-            pass
-        columns, metadata = read_recording(path)
-        assert list(columns) == list(RECORD_COLUMNS)
-        assert all(a.shape == (0,) for a in columns.values())
-        assert metadata["device"] == "spbs"
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_no_rows_no_file(tmp_path: Path, suffix: str) -> None:
+    """A run that recorded nothing (a failed connect) leaves no header-only file behind."""
+    path = tmp_path / f"empty{suffix}"
+    rec = Recorder(path, META)
+    assert rec.close() is None
+    assert not path.exists() and rec.closed and rec.written is None
+    assert rec.close() is None  # idempotent
+    with pytest.raises(ConnectionError), Recorder(path, META):
+        raise ConnectionError("the box did not answer")
+    assert not path.exists()
+    assert list(tmp_path.iterdir()) == []  # no temporary file either
+
+
+def test_close_returns_the_written_path(tmp_path: Path) -> None:
+    rec = Recorder(tmp_path / "r.npz", META)
+    rec.append(make_row(0))
+    assert rec.close() == tmp_path / "r.npz"
+    assert rec.close() == tmp_path / "r.npz"
 
 
 def test_hot_path_append_keeps_exactly_the_given_tuples(tmp_path: Path) -> None:
@@ -101,6 +156,7 @@ def test_hot_path_append_keeps_exactly_the_given_tuples(tmp_path: Path) -> None:
     assert not (tmp_path / "r.csv").exists()  # nothing written before close()
     rec.close()
     assert (tmp_path / "r.csv").exists()
+    assert rows[0][0] == T0  # the caller's tuples are not changed by the t shift
 
 
 def test_append_does_no_formatting_or_io() -> None:
@@ -115,15 +171,15 @@ def test_ints_and_numpy_scalars_are_stored_as_floats(tmp_path: Path) -> None:
     row = (np.float64(0.5), 1, 2, 3, 65535, *([np.float32(0.25)] * 14), 80)
     with Recorder(path, {}) as rec:
         rec.append(row)
-    columns, _ = read_recording(path)
-    assert columns["t"][0] == 0.5 and columns["count3"][0] == 65535.0
+    metadata, columns = read_recording(path)
+    assert columns["t"][0] == 0.0 and metadata[T0_KEY] == "0.5"
+    assert columns["count3"][0] == 65535.0
     assert columns["tau3"][0] == 0.25 and columns["rtt_us"][0] == 80.0
 
 
-def test_close_is_idempotent_and_append_after_close_is_an_error(tmp_path: Path) -> None:
+def test_append_after_close_is_an_error(tmp_path: Path) -> None:
     rec = Recorder(tmp_path / "r.npz", META)
     rec.append(make_row(0))
-    rec.close()
     rec.close()
     with pytest.raises(RecordingError, match="after close"):
         rec.append(make_row(1))
@@ -134,17 +190,92 @@ def test_context_manager_writes_when_the_run_fails(tmp_path: Path) -> None:
     with pytest.raises(KeyError), Recorder(path, META) as rec:
         rec.append(make_row(0))
         raise KeyError("loop crashed")
-    columns, _ = read_recording(path)
+    _, columns = read_recording(path)
     assert columns["t"].size == 1
 
 
 def test_custom_columns(tmp_path: Path) -> None:
     path = tmp_path / "replay.csv"
     with Recorder(path, {}, columns=("t", "tip_x", "tip_y")) as rec:
-        rec.append((0.0, 0.1, 0.2))
-    columns, metadata = read_recording(path)
+        rec.append((2.0, 0.1, 0.2))
+        rec.append((2.5, 0.1, 0.3))
+    metadata, columns = read_recording(path)
     assert list(columns) == ["t", "tip_x", "tip_y"]
     assert metadata["units"] == "s,m,m"
+    assert columns["t"].tolist() == [0.0, 0.5]
+
+
+# -- overwriting ------------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_an_existing_file_is_refused_when_the_recorder_is_made(tmp_path: Path, suffix) -> None:
+    path = tmp_path / f"push{suffix}"
+    path.write_bytes(b"a previous run")
+    with pytest.raises(RecordingExistsError) as info:
+        Recorder(path, META)
+    message = str(info.value)
+    assert str(path) in message and "already exists" in message
+    assert "pass --force to overwrite" in message and "overwrite=True" in message
+    assert isinstance(info.value, ConfigurationError)  # exit 2, one line
+    assert path.read_bytes() == b"a previous run"
+
+
+def test_overwrite_true_replaces_the_file(tmp_path: Path) -> None:
+    path = tmp_path / "push.csv"
+    path.write_text("a previous run\n")
+    rec = Recorder(path, META, overwrite=True)
+    assert rec.overwrite
+    rec.append(make_row(0))
+    assert rec.close() == path
+    assert read_recording(path)[1]["t"].size == 1
+
+
+def test_a_file_that_appears_during_the_run_is_not_overwritten(tmp_path: Path) -> None:
+    path = tmp_path / "push.csv"
+    rec = Recorder(path, META)
+    rec.append(make_row(0))
+    path.write_text("someone else's\n")  # appeared while the loop ran
+    (tmp_path / "push-1.csv").write_text("and another\n")
+    written = rec.close()
+    assert written == tmp_path / "push-2.csv" and rec.written == written
+    assert path.read_text() == "someone else's\n"
+    assert (tmp_path / "push-1.csv").read_text() == "and another\n"
+    assert read_recording(written)[1]["t"].size == 1
+
+
+def test_write_recording_refuses_to_overwrite_unless_told(tmp_path: Path) -> None:
+    path = tmp_path / "w.npz"
+    assert write_recording(path, {"t": [0.0, 1.0]}, {}) == path
+    with pytest.raises(RecordingExistsError, match=r"w\.npz already exists"):
+        write_recording(path, {"t": [0.0]}, {})
+    write_recording(path, {"t": [0.0]}, {}, overwrite=True)
+    assert read_recording(path)[1]["t"].tolist() == [0.0]
+
+
+# -- through the real command line ----------------------------------------------------------
+
+
+def _closed_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _host_run(record: Path) -> subprocess.CompletedProcess[str]:
+    port = _closed_port()
+    return subprocess.run(
+        [sys.executable, "-m", "host", "run", "--das", f"127.0.0.1:{port}", "--record",
+         str(record), "--duration", "1", "--no-dashboard", "--timeout", "0.3"],
+        cwd=Path(__file__).resolve().parents[1], capture_output=True, text=True, timeout=60,
+    )  # fmt: skip
+
+
+@pytest.mark.integration
+def test_host_run_leaves_no_file_when_it_cannot_connect(tmp_path: Path) -> None:
+    proc = _host_run(tmp_path / "push.csv")
+    assert proc.returncode == 1, proc.stderr  # the box is not there: a link failure
+    assert list(tmp_path.iterdir()) == []
 
 
 # -- errors -----------------------------------------------------------------------------------
@@ -202,7 +333,7 @@ def test_write_failure_at_close_names_path_and_reason(tmp_path: Path) -> None:
         rec.close()
     sub.mkdir()
     rec.close()  # rows were kept: a retry works
-    assert read_recording(sub / "r.csv")[0]["t"].size == 1
+    assert read_recording(sub / "r.csv")[1]["t"].size == 1
 
 
 @pytest.mark.parametrize(
@@ -211,6 +342,7 @@ def test_write_failure_at_close_names_path_and_reason(tmp_path: Path) -> None:
         ({"bad key": 1}, "must be a word"),
         ({"note": "two\nlines"}, "several lines"),
         ({"format": "x"}, "reserved"),
+        ({T0_KEY: 1.0}, "reserved"),
     ],
 )
 def test_bad_metadata(tmp_path: Path, metadata: dict, reason: str) -> None:
@@ -228,7 +360,7 @@ def test_missing_file() -> None:
     [
         ("", "no header"),
         ("# device: x\n", "no header"),
-        ("\x00\x01garbage;;\n1,2\n", "expected a header of column names"),
+        ("time;x;y\n1;2;3\n", r"line 1: not a recording \(CSV expected.*got 'time;x;y'"),
         ("t,tip_x,t\n0,1,2\n", "repeated column names"),
         ("t,tip_x\n0,1\n0.1,abc\n", r"line 3: 'abc' is not a number"),
         ("# a: b\nt,tip_x\n0,1\n0.1\n", r"line 4: 1 values, expected 2"),
@@ -243,40 +375,97 @@ def test_garbled_csv(tmp_path: Path, text: str, reason: str) -> None:
     assert "bad.csv" in str(info.value)
 
 
-def test_garbled_npz(tmp_path: Path) -> None:
-    bad = tmp_path / "bad.npz"
-    bad.write_bytes(b"PK\x03\x04 this is not really a zip file")
-    with pytest.raises(RecordingError, match=r"bad\.npz is not a readable \.npz recording"):
-        read_recording(bad)
-    other = tmp_path / "other.npz"
-    np.savez(other, x=np.arange(3))
-    with pytest.raises(RecordingError, match="not a recording"):
-        read_recording(other)
-    truncated = tmp_path / "trunc.npz"
+@pytest.mark.parametrize(
+    ("data", "why"),
+    [
+        (b"\x00\x01\x89garbage;;\n1,2\n", "binary file"),
+        (b"\xff\xfe\xfa,\x80\x81\n1,2\n", "not UTF-8 text"),
+        (b"\x1b[31m\x07,\x08\n1,2\n", "line 1 is not text"),
+        (b"\x93NUMPY\x01\x00v\x00{'descr'", "single numpy array"),
+    ],
+    ids=["nul", "latin", "control", "npy"],
+)
+def test_a_binary_file_is_not_a_recording_and_is_not_echoed(tmp_path: Path, data, why) -> None:
+    path = tmp_path / "garbage.csv"
+    path.write_bytes(data)
+    with pytest.raises(RecordingError) as info:
+        read_recording(path)
+    message = str(info.value)
+    assert message.startswith(f"{path}") and "not a recording" in message and why in message
+    assert message.isprintable() and "\\x" not in message and "garbage;;" not in message
+
+
+def _npz_with_objects(path: Path) -> None:
+    np.savez(path, __columns__=np.array(["t"]), __metadata__=np.array("{}"),
+             t=np.array([{"evil": 1}], dtype=object))  # fmt: skip
+
+
+def test_garbled_npz_says_it_is_not_a_recording_and_never_advises_pickle(tmp_path: Path) -> None:
+    cases = {}
+    cases["notzip.npz"] = b"this is not a zip archive at all"
+    cases["badzip.npz"] = b"PK\x03\x04 this is not really a zip file"
+    for name, data in cases.items():
+        (tmp_path / name).write_bytes(data)
+    np.savez(tmp_path / "other.npz", x=np.arange(3))
+    _npz_with_objects(tmp_path / "objects.npz")
+    with zipfile.ZipFile(tmp_path / "onlymeta.npz", "w") as z:
+        z.writestr("__columns__.npy", b"garbage")
+        z.writestr("__metadata__.npy", b"garbage")
     good = tmp_path / "good.npz"
     write_recording(good, {"t": np.arange(1000.0)}, {})
-    truncated.write_bytes(good.read_bytes()[:500])
-    with pytest.raises(RecordingError, match=r"trunc\.npz"):
-        read_recording(truncated)
+    (tmp_path / "trunc.npz").write_bytes(good.read_bytes()[:500])
+    expected = {
+        "notzip.npz": "not a zip archive",
+        "badzip.npz": "truncated or damaged",
+        "other.npz": "no __columns__ and __metadata__",
+        "objects.npz": "holds Python objects",
+        "onlymeta.npz": "",
+        "trunc.npz": "",
+    }
+    for name, why in expected.items():
+        with pytest.raises(RecordingError) as info:
+            read_recording(tmp_path / name)
+        message = str(info.value)
+        assert message.startswith(str(tmp_path / name)), message
+        assert "not a recording (.npz expected" in message and why in message, message
+        assert "pickle" not in message.lower() and "\n" not in message, message
+
+
+def test_a_recording_is_read_by_its_content_whatever_its_name(tmp_path: Path) -> None:
+    good = tmp_path / "good.npz"
+    write_recording(good, {"t": [0.0, 1.0]}, {"device": "spbs"})
+    renamed = tmp_path / "really-an-npz.csv"
+    renamed.write_bytes(good.read_bytes())
+    metadata, columns = read_recording(renamed)
+    assert metadata["device"] == "spbs" and columns["t"].tolist() == [0.0, 1.0]
 
 
 def test_hand_written_csv_without_metadata_reads(tmp_path: Path) -> None:
     """A person's replay file (just a header and rows) is a valid recording too."""
     path = tmp_path / "hand.csv"
-    path.write_text("t,tip_x,tip_y\n0,0.1,0.2\n0.001,0.1,0.21\n")
-    columns, metadata = read_recording(path)
+    path.write_text("t,tip_x,tip_y\n0,0.1,0.2\n\n# a comment\n0.001,0.1,0.21\n")
+    metadata, columns = read_recording(path)
     assert metadata == {}
     np.testing.assert_array_equal(columns["tip_y"], [0.2, 0.21])
+
+
+def test_header_only_file_reads_as_no_rows(tmp_path: Path) -> None:
+    path = tmp_path / "header.csv"
+    write_recording(path, {c: [] for c in RECORD_COLUMNS}, {"device": "spbs"})
+    metadata, columns = read_recording(path)
+    assert metadata["device"] == "spbs" and all(a.size == 0 for a in columns.values())
 
 
 # -- the emulator's replay operator -------------------------------------------------------------
 
 
-def _replay(path: Path, task_dim: int):
+def _replay(path: Path, task_dim: int, device: str | None = None):
     from das_emulator.plant.operator import make_operator
     from das_emulator.plant.params import WallPushProfile
 
-    return make_operator(f"replay:{path}", task_dim, WallPushProfile(axis=task_dim - 1))
+    return make_operator(
+        f"replay:{path}", task_dim, WallPushProfile(axis=task_dim - 1), device=device
+    )
 
 
 def _wall_push_rows(n: int, planar: bool) -> list[tuple]:
@@ -291,13 +480,14 @@ def _wall_push_rows(n: int, planar: bool) -> list[tuple]:
     return rows
 
 
-def test_recording_replays_in_the_emulator(tmp_path: Path) -> None:
-    path = tmp_path / "run.csv"
+@pytest.mark.parametrize("suffix", [".csv", ".npz"])
+def test_recording_replays_in_the_emulator(tmp_path: Path, suffix: str) -> None:
+    path = tmp_path / f"run{suffix}"
     rows = _wall_push_rows(1001, planar=False)
     with Recorder(path, META) as rec:
         for row in rows:
             rec.append(row)
-    replay = _replay(path, task_dim=3)
+    replay = _replay(path, task_dim=3, device="spbs")
     replay.start((0.35, 0.0, 0.0))
     for i in (0, 250, 500, 999):
         assert replay.target(i * 1e-3) == pytest.approx(rows[i][9:12], abs=1e-12)
@@ -307,10 +497,10 @@ def test_planar_recording_replays_in_the_emulator(tmp_path: Path) -> None:
     """A planar device records tip_z as NaN; the replay holds z (it has none)."""
     path = tmp_path / "planar.csv"
     rows = _wall_push_rows(1001, planar=True)
-    with Recorder(path, META) as rec:
+    with Recorder(path, {**META, "device": "pantograph"}) as rec:
         for row in rows:
             rec.append(row)
-    replay = _replay(path, task_dim=2)
+    replay = _replay(path, task_dim=2, device="pantograph")
     replay.start((0.35, 0.0))
     assert replay.target(0.25) == pytest.approx(rows[250][9:11], abs=1e-12)
 

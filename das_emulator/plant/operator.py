@@ -15,28 +15,34 @@ Chosen by name:
   a few millimetres past the wall, so that the operator really pushes into a rendered wall,
   holds, comes back and rests, over and over. Each move is a raised cosine (zero velocity at
   both ends); the profile and the wall are ``[wall_push]`` of the parameter file;
-- ``replay:FILE``: a recorded trajectory, linearly interpolated and looped. FILE is a CSV file
-  (UTF-8; blank lines and lines starting with ``#`` are ignored) whose first other line is a
-  header naming the columns: ``t`` (s, strictly increasing), ``tip_x``, ``tip_y`` (m), and
-  optionally ``tip_z`` (m; the third task coordinate, held at the start tip when absent) and
-  ``gripper_v`` (the gripper potentiometer, V). Time is taken relative to the first row; the
+- ``replay:FILE``: a recorded trajectory, linearly interpolated and looped. FILE is a
+  recording (``.csv`` or ``.npz``, the format of ``runtime.recording``: what ``host run
+  --record`` writes) or a hand-written CSV file (UTF-8; blank lines and lines starting with
+  ``#`` are ignored) whose first other line is a header naming the columns. Used columns:
+  ``t`` (s, strictly increasing), ``tip_x``, ``tip_y`` (m), and optionally ``tip_z`` (m; the
+  third task coordinate, held at the start tip when absent) and ``gripper_v`` (the gripper
+  potentiometer, V); others are ignored. Time is taken relative to the first row; the
   trajectory loops with period t_last - t_first, so it should end where it starts (otherwise
-  the hand jumps back and the spring-damper smooths the jump).
+  the hand jumps back and the spring-damper smooths the jump). A recording whose metadata
+  names a device (``device``) replays only on that device; one without is accepted.
 
-Bad names and bad files raise ``OperatorSpecError`` (a ValueError) naming the file and line.
+Bad names and bad files raise ``OperatorSpecError`` (a ``ConfigurationError``, hence a
+ValueError) naming the file, and the row where one is at fault.
 """
 
 from __future__ import annotations
 
 import bisect
-import csv
 import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from pathlib import Path
 
+import numpy as np
+
 from das_emulator.plant.params import WallPushProfile
 from protocol.errors import ConfigurationError
+from runtime.recording import RecordingError, read_recording
 
 DEFAULT_OPERATOR = "wall-push"
 OPERATOR_NAMES = ("idle", "hold", "wall-push", "replay:FILE")
@@ -101,7 +107,7 @@ def raised_cosine(u: float) -> float:
 
 
 class WallPushOperator(Operator):
-    """Seed 000, section 4.3: push into the wall past it, hold, come back, rest, repeat."""
+    """The SPBS paper, section 4.3: push into the wall past it, hold, come back, rest, repeat."""
 
     name = "wall-push"
 
@@ -148,14 +154,17 @@ class WallPushOperator(Operator):
 
 
 class ReplayOperator(Operator):
-    """A recorded trajectory from a CSV file (format in the module docstring), looped."""
+    """A recorded trajectory (format in the module docstring), looped. ``device``, when
+    given, is the emulated device's name: a recording of another device is refused."""
 
     name = "replay"
 
-    def __init__(self, path: str | Path, task_dim: int) -> None:
+    def __init__(self, path: str | Path, task_dim: int, device: str | None = None) -> None:
         self.path = Path(path)
         self.task_dim = task_dim
-        self.times, self.points, self.gripper = _read_replay(self.path, task_dim)
+        self.metadata, self.times, self.points, self.gripper = _read_replay(
+            self.path, task_dim, device
+        )
         self.period_s = self.times[-1] - self.times[0]
         self._fill: tuple[float, ...] = ()
 
@@ -188,68 +197,63 @@ class ReplayOperator(Operator):
 
 
 def _read_replay(
-    path: Path, task_dim: int
-) -> tuple[list[float], list[tuple[float, ...]], list[float] | None]:
+    path: Path, task_dim: int, device: str | None
+) -> tuple[dict[str, str], list[float], list[tuple[float, ...]], list[float] | None]:
+    if not path.exists():
+        raise OperatorSpecError(f"replay file {str(path)!r} does not exist")
     try:
-        text = path.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise OperatorSpecError(f"replay file {str(path)!r} does not exist") from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise OperatorSpecError(f"replay file {str(path)!r} cannot be read: {exc}") from None
-
-    header: list[str] | None = None
-    times: list[float] = []
-    points: list[tuple[float, ...]] = []
-    gripper: list[float] = []
-    coords: list[str] = []
-    index: dict[str, int] = {}
-    for lineno, row in enumerate(csv.reader(text.splitlines()), start=1):
-        cells = [c.strip() for c in row]
-        if not cells or all(not c for c in cells) or cells[0].startswith("#"):
-            continue
-        where = f"{path}:{lineno}"
-        if header is None:
-            header = cells
-            missing = [c for c in REPLAY_REQUIRED if c not in header]
-            if missing or len(set(header)) != len(header):
-                raise OperatorSpecError(
-                    f"{where}: the header must name the columns t, tip_x, tip_y (optionally "
-                    f"tip_z, gripper_v; other columns, such as a host recording's, are "
-                    f"ignored), each once; got {','.join(header)!r}"
-                )
-            # coordinates beyond the device's tip are ignored (a planar run records tip_z = 0)
-            coords = [c for c in ("tip_x", "tip_y", "tip_z") if c in header][:task_dim]
-            used = {"t", *coords} | ({"gripper_v"} & set(header))
-            index = {name: header.index(name) for name in used}
-            continue
-        if len(cells) != len(header):
-            raise OperatorSpecError(
-                f"{where}: expected {len(header)} values ({','.join(header)}), got {len(cells)}"
-            )
-        try:
-            values = {name: float(cells[i]) for name, i in index.items()}
-        except ValueError:
-            raise OperatorSpecError(f"{where}: not a number in {','.join(cells)!r}") from None
-        if not all(math.isfinite(v) for v in values.values()):
-            bad = sorted(k for k, v in values.items() if not math.isfinite(v))
-            raise OperatorSpecError(f"{where}: {', '.join(bad)} must be finite")
-        if times and values["t"] <= times[-1]:
-            raise OperatorSpecError(
-                f"{where}: t = {values['t']:g} s does not increase (previous {times[-1]:g} s)"
-            )
-        times.append(values["t"])
-        points.append(tuple(values[c] for c in coords))
-        if "gripper_v" in values:
-            gripper.append(values["gripper_v"])
-    if header is None:
-        raise OperatorSpecError(f"replay file {str(path)!r} is empty (no header)")
-    if len(times) < 2:
+        metadata, columns = read_recording(path)
+    except RecordingError as exc:
+        raise OperatorSpecError(f"replay: {exc}") from None
+    recorded = metadata.get("device", "").strip()
+    if device is not None and recorded and recorded != device:
+        raise OperatorSpecError(
+            f"replay file {str(path)!r} is a recording of device {recorded!r}, but the emulated "
+            f"device is {device!r}: replay it with --device {recorded} (or its .toml file)"
+        )
+    missing = [c for c in REPLAY_REQUIRED if c not in columns]
+    if missing:
+        raise OperatorSpecError(
+            f"replay file {str(path)!r}: no column {', '.join(missing)}; the header must name "
+            f"the columns t, tip_x, tip_y (optionally tip_z, gripper_v; other columns, such as "
+            f"a host recording's, are ignored), got {','.join(columns)!r}"
+        )
+    # coordinates beyond the device's tip are ignored (a planar run records tip_z as NaN)
+    coords = [c for c in ("tip_x", "tip_y", "tip_z") if c in columns][:task_dim]
+    used = ["t", *coords, *(["gripper_v"] if "gripper_v" in columns else [])]
+    t = columns["t"]
+    if t.size < 2:
         raise OperatorSpecError(f"replay file {str(path)!r} needs at least two rows of data")
-    return times, points, (gripper if gripper else None)
+    for name in used:
+        bad = np.flatnonzero(~np.isfinite(columns[name]))
+        if bad.size:
+            row = int(bad[0])
+            raise OperatorSpecError(
+                f"replay file {str(path)!r}, data row {row + 1}: {name} must be finite, "
+                f"got {float(columns[name][row])!r}"
+            )
+    steps = np.flatnonzero(np.diff(t) <= 0.0)
+    if steps.size:
+        row = int(steps[0]) + 1
+        raise OperatorSpecError(
+            f"replay file {str(path)!r}, data row {row + 1}: t = {t[row]:g} s does not "
+            f"increase (previous {t[row - 1]:g} s)"
+        )
+    times = t.tolist()
+    points = list(zip(*(columns[c].tolist() for c in coords), strict=True))
+    gripper = columns["gripper_v"].tolist() if "gripper_v" in columns else None
+    return metadata, times, points, gripper
 
 
-def make_operator(spec: str | Operator, task_dim: int, wall_push: WallPushProfile) -> Operator:
-    """The operator named by ``spec`` (see the module docstring); an Operator passes through."""
+def make_operator(
+    spec: str | Operator,
+    task_dim: int,
+    wall_push: WallPushProfile,
+    device: str | None = None,
+) -> Operator:
+    """The operator named by ``spec`` (see the module docstring); an Operator passes through.
+    ``device`` is the emulated device's name: ``replay:FILE`` refuses a recording whose
+    metadata names another device (None: no check)."""
     if isinstance(spec, Operator):
         return spec
     if not isinstance(spec, str):
@@ -264,6 +268,6 @@ def make_operator(spec: str | Operator, task_dim: int, wall_push: WallPushProfil
     if name.startswith(REPLAY_PREFIX):
         file = name[len(REPLAY_PREFIX) :].strip()
         if not file:
-            raise OperatorSpecError("replay needs a file: replay:PATH.csv")
-        return ReplayOperator(file, task_dim)
+            raise OperatorSpecError("replay needs a file: replay:PATH.csv or replay:PATH.npz")
+        return ReplayOperator(file, task_dim, device)
     raise OperatorSpecError(f"unknown operator {spec!r}; choose one of {', '.join(OPERATOR_NAMES)}")

@@ -2,24 +2,29 @@
 
 ``python -m host plot FILE [-o OUT.png] [--title T] [--dpi N]``
 
-FILE is a ``.csv`` or ``.npz`` recording (``host.recorder``). Three stacked panels share the
-time axis (seconds since the first row): the tip position (x, y, z, shown in mm), the
-Cartesian force at the haptic interface point (x, y, z, N) and the joint torques (N*m; N for a
-prismatic joint). Columns that are NaN throughout (joints a device does not have) are left
-out. OUT defaults to FILE with the suffix ``.png``; its suffix picks the image format
-(png, pdf, svg, ...). Needs matplotlib: ``pip install 'hapticnet[plot]'``.
+FILE is a ``.csv`` or ``.npz`` recording (what ``host run --record`` writes). Three stacked
+panels share the time axis (seconds since the first row): the tip position (x, y, z, shown in
+mm), the Cartesian force at the haptic interface point (x, y, z, N) and the joint torques
+(N*m; N for a prismatic joint). Columns that are NaN throughout (joints a device does not
+have) are left out. OUT defaults to FILE with the suffix ``.png``; its suffix picks the image format
+(png, pdf, svg, ...); an existing image is replaced. Needs matplotlib: ``pip install
+'hapticnet[plot]'``.
+
+A file that is not a recording, an output that cannot be written (no such directory, not
+writable, an unknown image format) are one-line errors, exit status 2.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from host.cli import CliError
-from host.recorder import read_recording
+from runtime.recording import read_recording
 
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
@@ -60,18 +65,53 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     output: Path = args.output or args.file.with_suffix(".png")
-    if not output.parent.is_dir():
-        raise CliError(f"cannot write {output}: no directory {output.parent}")
     if args.dpi <= 0:
         raise CliError(f"--dpi must be positive, got {args.dpi}")
-    columns, metadata = read_recording(args.file)
+    check_output(output, args.file)
+    metadata, columns = read_recording(args.file)
+    if "t" not in columns:
+        raise CliError(f"{args.file}: the recording has no t column (time, s) to plot against")
+    if columns["t"].size == 0:
+        raise CliError(f"{args.file}: the recording has no rows")
     fig = plot_recording(columns, metadata, title=args.title or default_title(args.file, metadata))
+    check_format(fig, output)
     try:
         fig.savefig(output, dpi=args.dpi)
-    except ValueError as exc:  # unknown format
-        raise CliError(f"cannot write {output}: {exc}") from None
+    except OSError as exc:  # not writable, disk full, ...: the request cannot be carried out
+        raise CliError(f"cannot write {output}: {exc.strerror or exc}") from None
+    except ValueError as exc:  # a format matplotlib cannot write after all
+        raise CliError(f"cannot write {output}: {str(exc).splitlines()[0]}") from None
     print(f"wrote {output}")
     return 0
+
+
+def check_output(output: Path, recording: Path) -> None:
+    """Refuse an output that cannot be written, before the recording is read and plotted."""
+    if output.is_dir():
+        raise CliError(f"cannot write {output}: it is a directory")
+    if not output.parent.is_dir():
+        raise CliError(f"cannot write {output}: no directory {output.parent}")
+    if not os.access(output.parent, os.W_OK | os.X_OK):
+        raise CliError(f"cannot write {output}: directory {output.parent} is not writable")
+    if output.exists() and not os.access(output, os.W_OK):
+        raise CliError(f"cannot write {output}: the file is not writable")
+    try:
+        same = output.exists() and recording.exists() and output.samefile(recording)
+    except OSError:
+        same = False
+    if same:
+        raise CliError(f"cannot write {output}: it is the recording itself; choose another -o")
+
+
+def check_format(fig: Figure, output: Path) -> None:
+    """The image format the output's suffix names must be one matplotlib writes."""
+    kind = output.suffix.lower().lstrip(".")
+    supported = fig.canvas.get_supported_filetypes()
+    if kind and kind not in supported:
+        raise CliError(
+            f"cannot write {output}: unknown image format {kind!r}; use one of "
+            f"{', '.join(sorted(supported))}"
+        )
 
 
 def default_title(path: Path, metadata: dict[str, str]) -> str:

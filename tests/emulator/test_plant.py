@@ -28,6 +28,7 @@ from das_emulator.plant.params import (
 )
 from devices.base import ActuatorSpec, DeviceModel, EncoderSpec, ForwardSolution
 from devices.registry import FAMILIES, load_device
+from protocol.errors import ConfigurationError
 
 # ---- a tiny device: a planar two-link arm -----------------------------------------------------
 
@@ -337,20 +338,95 @@ def test_replay_drives_the_plant_along_the_file(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("", "empty"),
-        ("t,x,y\n0,1,2\n", "header"),
+        ("", r"traj\.csv: not a recording \(CSV expected.*no header line"),
+        ("t,x,y\n0,1,2\n", r"traj\.csv': no column tip_x, tip_y; the header must name"),
         ("t,tip_x,tip_y\n0,0.1,0.2\n", "at least two rows"),
-        ("t,tip_x,tip_y\n0,0.1,0.2\n1,0.1\n", r"traj\.csv:3: expected 3 values"),
-        ("t,tip_x,tip_y\n0,0.1,0.2\n1,abc,0.2\n", r"traj\.csv:3: not a number"),
-        ("t,tip_x,tip_y\n0,0.1,0.2\n0,0.1,0.2\n", r"traj\.csv:3: t = 0 s does not increase"),
-        ("t,tip_x,tip_y\n0,0.1,nan\n1,0.1,0.2\n", r"traj\.csv:2: tip_y must be finite"),
-        ("t,tip_x,tip_x,tip_y\n0,0.1,0.1,0.2\n1,0.1,0.1,0.2\n", r"traj\.csv:1: the header"),
+        ("t,tip_x,tip_y\n0,0.1,0.2\n1,0.1\n", r"traj\.csv line 3: 2 values, expected 3"),
+        ("t,tip_x,tip_y\n0,0.1,0.2\n1,abc,0.2\n", r"traj\.csv line 3: 'abc' is not a number"),
+        (
+            "t,tip_x,tip_y\n0,0.1,0.2\n0,0.1,0.2\n",
+            r"traj\.csv', data row 2: t = 0 s does not increase \(previous 0 s\)",
+        ),
+        ("t,tip_x,tip_y\n0,0.1,nan\n1,0.1,0.2\n", r"traj\.csv', data row 1: tip_y must be finite"),
+        ("t,tip_x,tip_x,tip_y\n0,0.1,0.1,0.2\n1,0.1,0.1,0.2\n", r"traj\.csv line 1: repeated"),
     ],
 )
-def test_bad_replay_files_name_the_file_and_line(tmp_path, text, message):
+def test_bad_replay_files_name_the_file_and_where(tmp_path, text, message):
     path = write(tmp_path, text)
     with pytest.raises(OperatorSpecError, match=message):
         make_operator(f"replay:{path}", 2, WallPushProfile(1))
+
+
+def _recording(path, device: str | None, task_dim: int = 3):
+    """A short host recording (runtime.recording), of ``device`` when given."""
+    from runtime.recording import RECORD_COLUMNS, write_recording
+
+    n = 11
+    columns = {c: np.full(n, np.nan) for c in RECORD_COLUMNS}
+    columns["t"] = np.linspace(0.0, 1.0, n)
+    columns["tip_x"] = np.full(n, 0.35)
+    columns["tip_y"] = np.linspace(0.0, 0.01, n)
+    columns["tip_z"] = np.linspace(0.0, 0.02, n) if task_dim == 3 else np.full(n, np.nan)
+    write_recording(path, columns, {} if device is None else {"device": device})
+    return columns
+
+
+@pytest.mark.parametrize("suffix", [".npz", ".csv"])
+def test_replay_reads_both_recording_formats(tmp_path, suffix):
+    path = tmp_path / f"push{suffix}"
+    _recording(path, "spbs")
+    op = make_operator(f"replay:{path}", 3, WallPushProfile(2), device="spbs")
+    assert isinstance(op, ReplayOperator) and op.metadata["device"] == "spbs"
+    op.start((0.35, 0.0, 0.0))
+    assert op.target(0.5) == pytest.approx((0.35, 0.005, 0.01))
+
+
+def test_replay_refuses_a_recording_of_another_device(tmp_path):
+    path = tmp_path / "panto.npz"
+    _recording(path, "pantograph", task_dim=2)
+    with pytest.raises(OperatorSpecError) as info:
+        make_operator(f"replay:{path}", 3, WallPushProfile(2), device="spbs")
+    message = str(info.value)
+    assert "panto.npz" in message and "'pantograph'" in message and "'spbs'" in message
+    assert isinstance(info.value, ConfigurationError)
+    # the right device replays it; no device given: no check (as before)
+    make_operator(f"replay:{path}", 2, WallPushProfile(1), device="pantograph")
+    make_operator(f"replay:{path}", 2, WallPushProfile(1))
+
+
+def test_replay_accepts_a_recording_that_names_no_device(tmp_path):
+    path = tmp_path / "anon.npz"
+    _recording(path, None)
+    op = make_operator(f"replay:{path}", 3, WallPushProfile(2), device="spbs")
+    assert op.metadata.get("device") is None
+    hand = write(tmp_path, "t,tip_x,tip_y\n0,0.1,0.2\n1,0.1,0.3\n")
+    make_operator(f"replay:{hand}", 2, WallPushProfile(1), device="pantograph")
+
+
+def test_the_board_passes_its_device_to_the_replay(tmp_path):
+    from das_emulator.board import Board
+
+    path = tmp_path / "planar.npz"
+    _recording(path, "planar3", task_dim=2)
+    with pytest.raises(
+        OperatorSpecError, match=r"device 'planar3', but the emulated device is 'spbs'"
+    ):
+        Board("spbs", f"replay:{path}", start_s=0.0)
+    board = Board("planar3", f"replay:{path}", start_s=0.0)
+    assert isinstance(board.operator, ReplayOperator)
+
+
+def test_a_garbage_replay_file_is_a_one_line_error(tmp_path):
+    path = tmp_path / "garbage.npz"
+    np.savez(path, x=np.array([{"evil": 1}], dtype=object))
+    with pytest.raises(OperatorSpecError) as info:
+        make_operator(f"replay:{path}", 3, WallPushProfile(2))
+    assert "not a recording" in str(info.value) and "pickle" not in str(info.value)
+    binary = tmp_path / "garbage.csv"
+    binary.write_bytes(b"\x00\xff\xfe binary")
+    with pytest.raises(OperatorSpecError, match="binary file") as info:
+        make_operator(f"replay:{binary}", 3, WallPushProfile(2))
+    assert str(info.value).isprintable()
 
 
 def test_a_host_recording_replays_whatever_else_it_holds(tmp_path):
