@@ -14,15 +14,19 @@ import struct
 from rich.console import Console
 from rich.table import Table
 
-from bench.timing import per_call_ns
+from bench.timing import per_call_ns, positive_int
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, PacketLayout
 
 GOAL_RATIO = 1.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--number", type=int, default=50_000, help="calls per timing run")
-    parser.add_argument("--repeat", type=int, default=7, help="timing runs (best is kept)")
+    parser.add_argument(
+        "--number", type=positive_int, default=50_000, help="calls per timing run (>= 1)"
+    )
+    parser.add_argument(
+        "--repeat", type=positive_int, default=7, help="timing runs, the best is kept (>= 1)"
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
 
 

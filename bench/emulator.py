@@ -6,7 +6,7 @@ simulated mechanism after the reply has left, so the "critical path" column is w
 loop waits for; "plant inline" is the whole cost when the plant is advanced first.
 
 The plant advances by the time between commands, so its share grows as the rate falls; the
-rows give it at 1 kHz (the seed's rate) and 10 kHz.
+rows give it at 1 kHz (the SPBS paper's rate) and 10 kHz.
 """
 
 from __future__ import annotations
@@ -18,15 +18,22 @@ import time
 
 from rich.table import Table
 
-from bench.timing import report_console
+from bench.timing import known_device, positive_int, report_console
 from das_emulator.board import Board
 from das_emulator.firmware import BoxFirmware, FirmwareConfig
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument("--commands", type=int, default=20000, help="commands per measurement")
-    parser.add_argument("--device", default="spbs", help="device the plant simulates")
+    parser.add_argument(
+        "--commands", type=positive_int, default=20000, help="commands per measurement (>= 1)"
+    )
+    parser.add_argument(
+        "--device",
+        type=known_device,
+        default="spbs",
+        help="device the plant simulates, a shipped name or a .toml file (default spbs)",
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
 
 
@@ -131,6 +138,7 @@ def measure(device: str, n: int) -> list[dict]:
 
 
 def run(args: argparse.Namespace) -> int:
+    _firmware(args.device, 8, 16)  # a device without a usable [plant] fails here, not midway
     rows = measure(args.device, args.commands)
     if args.json:
         print(json.dumps(rows, indent=2))

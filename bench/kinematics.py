@@ -25,7 +25,7 @@ from collections.abc import Callable
 import numpy as np
 from rich.table import Table
 
-from bench.timing import calibrate_number, per_call_ns, report_console
+from bench.timing import calibrate_number, known_device, per_call_ns, report_console
 from devices import DeviceModel, available_devices, load_device
 
 GOAL_DEVICE = "spbs"
@@ -38,8 +38,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--device",
         action="append",
+        type=known_device,
         metavar="NAME",
-        help="only this device (repeatable); default every shipped device",
+        help="only this device, a shipped name or a .toml file (repeatable); default every "
+        "shipped device",
     )
     parser.add_argument("--quick", action="store_true", help="short runs (a few seconds)")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")

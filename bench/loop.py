@@ -14,11 +14,12 @@ import json
 
 from rich.table import Table
 
+import host
 from bench.pingpong import measure as ping_measure
-from bench.timing import report_console
-from host.session import HostSession, RunOptions
+from bench.timing import comma_choices, positive_float, report_console
 from host.testing import EmulatorProcess
 from runtime.aio import run as run_async
+from runtime.options import add_packet_size_arguments
 
 GOALS = {"asyncio": 0.8, "busy-poll": 0.5}
 
@@ -26,17 +27,26 @@ GOALS = {"asyncio": 0.8, "busy-poll": 0.5}
 def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--duration",
-        type=float,
+        type=positive_float,
         default=3.0,
         metavar="S",
         help="seconds per measurement (default %(default)g)",
     )
-    parser.add_argument("--transport", default="udp,tcp", help="udp, tcp or both (default)")
     parser.add_argument(
-        "--driver", default="asyncio,busy-poll", help="asyncio, busy-poll or both (default)"
+        "--transport",
+        type=comma_choices("udp", "tcp"),
+        default="udp,tcp",
+        help="udp, tcp or udp,tcp (default)",
     )
-    parser.add_argument("--rx-bytes", type=int, default=8)
-    parser.add_argument("--tx-bytes", type=int, default=16)
+    parser.add_argument(
+        "--driver",
+        type=comma_choices(*GOALS),
+        default="asyncio,busy-poll",
+        help="asyncio, busy-poll or asyncio,busy-poll (default)",
+    )
+    add_packet_size_arguments(
+        parser, rx_help="sample size the box sends", tx_help="command size the host sends"
+    )
     parser.add_argument("--json", action="store_true", help="print the rows as JSON")
 
 
@@ -47,20 +57,28 @@ def closed_loop(transport: str, driver: str, rx: int, tx: int, duration_s: float
         # a spinning thread would starve its event loop, which serves TCP)
         args.append("--busy-poll")
     with EmulatorProcess(args) as emu:
-        options = RunOptions(
-            host=emu.host,
-            port=emu.data_port,
+        return run_wall(emu, transport, driver, rx, tx, duration_s)
+
+
+def run_wall(
+    emu: EmulatorProcess, transport: str, driver: str, rx: int, tx: int, duration_s: float
+) -> host.RunResult:
+    """One closed-loop run of SPBS against the wall, through the public API."""
+
+    async def go() -> host.RunResult:
+        async with host.connect(
+            emu.das,
             mgmt_port=emu.mgmt_port,
-            transport=transport,
             device="spbs",
-            scene="wall",
-            duration_s=duration_s,
+            transport=transport,
+            driver=driver,
             rx_bytes=rx,
             tx_bytes=tx,
-            driver=driver,
-            stability="warn",
-        )
-        return run_async(HostSession(options).run())
+            connect_timeout_s=2.0,
+        ) as dev:
+            return await dev.run("wall", duration_s=duration_s, stability="warn")
+
+    return run_async(go())
 
 
 def measure(transports, drivers, rx: int, tx: int, duration_s: float) -> list[dict]:

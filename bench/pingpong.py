@@ -16,6 +16,7 @@ import sys
 import time
 from dataclasses import dataclass
 
+from bench.timing import positive_int
 from protocol.framing import FrameReassembler
 
 
@@ -178,8 +179,8 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("serve")
     s.add_argument("--transport", choices=("udp", "tcp"), default="udp")
     s.add_argument("--busy-poll", action="store_true")
-    s.add_argument("--request-bytes", type=int, default=16)
-    s.add_argument("--reply-bytes", type=int, default=8)
+    s.add_argument("--request-bytes", type=positive_int, default=16)
+    s.add_argument("--reply-bytes", type=positive_int, default=8)
     args = p.parse_args(argv)
     try:
         _serve(args.transport, args.busy_poll, args.request_bytes, args.reply_bytes)

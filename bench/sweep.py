@@ -3,13 +3,13 @@ Table 3 over UDP (and the TCP rows of Table 2), N trials of S seconds each, agai
 emulator subprocess, with a raw ping-pong baseline of the same sizes measured in the same
 run, row by row.
 
-Output: a table in the seed's layout (total, rx, tx; mean sampling rate in Hz and mean
+Output: a table in the paper's layout (total, rx, tx; mean sampling rate in Hz and mean
 throughput in bytes/s) plus the spread across trials, round-trip p50 and p99, loss, the
 paper's value and the ratio to it; optionally the same rows as JSON and CSV, and a PNG of
 rate against payload with the paper's points.
 
 With ``--profile netburner-2010`` the emulator paces its replies to the line fitted to the
-seed's Tables 2 and 3 (``das_emulator.profiles``), so the sweep should reproduce the paper's
+paper's Tables 2 and 3 (``das_emulator.profiles``), so the sweep should reproduce the paper's
 Linux UDP and TCP columns: this checks that the harness measures what the box does.
 """
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import csv
 import json
+import os
 import statistics
 import sys
 from pathlib import Path
@@ -26,13 +27,14 @@ from rich.console import Console
 from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
+from bench.loop import run_wall
 from bench.pingpong import measure as ping_measure
+from bench.timing import comma_choices, positive_float, positive_int
 from das_emulator.profiles import PROFILES, TABLE2_TCP_WINXP_HZ, TABLE3_UDP_LINUX_HZ
-from host.session import DRIVERS, HostSession, RunOptions
+from host.drivers import DRIVERS
 from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_SIZES, SAMPLE_SIZES
-from runtime.aio import run as run_async
 
 #: the paper's rows per transport: (rx, tx) -> mean sampling rate (Hz)
 PAPER_RATES: dict[str, dict[tuple[int, int], float]] = {
@@ -80,19 +82,26 @@ def parse_sizes(text: str, transport: str) -> list[tuple[int, int]]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("--transport", default="udp,tcp", help="udp, tcp or udp,tcp (default)")
+    p.add_argument(
+        "--transport",
+        type=comma_choices(*PAPER_RATES),
+        default="udp,tcp",
+        help="udp, tcp or udp,tcp (default)",
+    )
     p.add_argument(
         "--sizes",
         default="paper",
         help="paper (Table 3 over UDP, Table 2 over TCP; default) or RX:TX,...",
     )
-    p.add_argument("--trials", type=int, default=3, help="trials per row (the seed: 10)")
+    p.add_argument(
+        "--trials", type=positive_int, default=3, help="trials per row (the SPBS paper: 10)"
+    )
     p.add_argument(
         "--duration",
-        type=float,
+        type=positive_float,
         default=1.0,
         metavar="S",
-        help="seconds per trial (the seed: 60; default %(default)g)",
+        help="seconds per trial (the SPBS paper: 60; default %(default)g)",
     )
     p.add_argument(
         "--profile",
@@ -116,21 +125,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def _trial(emu: EmulatorProcess, transport: str, rx: int, tx: int, args) -> dict:
-    options = RunOptions(
-        host=emu.host,
-        port=emu.data_port,
-        mgmt_port=emu.mgmt_port,
-        transport=transport,
-        device="spbs",
-        scene="wall",
-        duration_s=args.duration,
-        rx_bytes=rx,
-        tx_bytes=tx,
-        driver=args.driver,
-        stability="warn",
-        connect_timeout_s=2.0,
-    )
-    r = run_async(HostSession(options).run())
+    r = run_wall(emu, transport, args.driver, rx, tx, args.duration)
     return {"rate_hz": r.rate_hz, "rtt_us": r.rtt_us, "lost": r.lost}
 
 
@@ -291,10 +286,32 @@ def plot(rows: list[dict], path: Path, args) -> None:
     plt.close(fig)
 
 
+def check_arguments(args: argparse.Namespace) -> None:
+    """Everything about the request that can be refused before a single trial runs: the
+    sizes, and the output files (their directories, the plot's matplotlib)."""
+    for transport in args.transport.split(","):
+        parse_sizes(args.sizes, transport)
+    for option, path in (("--json", args.json), ("--csv", args.csv), ("--plot", args.plot)):
+        if path is None:
+            continue
+        if path.is_dir():
+            raise SweepError(f"{option} {path}: is a directory")
+        if not path.parent.is_dir():
+            raise SweepError(f"{option} {path}: no directory {path.parent}")
+        if not os.access(path.parent, os.W_OK | os.X_OK):
+            raise SweepError(f"{option} {path}: directory {path.parent} is not writable")
+    if args.plot is not None:
+        try:
+            import matplotlib  # noqa: F401
+        except ImportError:
+            raise SweepError("--plot needs matplotlib: pip install 'hapticnet[plot]'") from None
+
+
 def run(args: argparse.Namespace) -> int:
     # a report written to a file or a pipe keeps every column readable
     console = Console() if sys.stdout.isatty() else Console(width=170)
     try:
+        check_arguments(args)
         rows = sweep(args, console)
         print_report(rows, args, console)
         write_outputs(rows, args)

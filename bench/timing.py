@@ -1,7 +1,10 @@
-"""Shared timing helper: best-of-N per-call cost, so every benchmark measures the same way."""
+"""Shared timing helper: best-of-N per-call cost, so every benchmark measures the same way;
+and the command-line value types the benchmarks share."""
 
 from __future__ import annotations
 
+import argparse
+import math
 import time
 from collections.abc import Callable
 
@@ -42,3 +45,61 @@ def report_console():
     from rich.console import Console
 
     return Console() if sys.stdout.isatty() else Console(width=170)
+
+
+# ---- command-line values shared by the benchmarks ----------------------------------------
+# Types for argparse: a bad value is refused while the arguments are parsed, as one line,
+# before anything is measured.
+
+
+def positive_int(text: str) -> int:
+    """An integer >= 1."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 1, got {value}")
+    return value
+
+
+def positive_float(text: str) -> float:
+    """A finite number > 0."""
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number > 0, got {text!r}") from None
+    if not (math.isfinite(value) and value > 0.0):
+        raise argparse.ArgumentTypeError(f"expected a finite number > 0, got {text!r}")
+    return value
+
+
+def comma_choices(*choices: str):
+    """A type for an option taking one or several of ``choices`` separated by commas; the
+    value is given back normalised (``"udp, tcp"`` -> ``"udp,tcp"``)."""
+
+    def parse(text: str) -> str:
+        items = [item.strip() for item in text.split(",") if item.strip()]
+        if not items:
+            raise argparse.ArgumentTypeError(f"choose one or more of {', '.join(choices)}")
+        for item in items:
+            if item not in choices:
+                raise argparse.ArgumentTypeError(
+                    f"unknown value {item!r}; choose {' or '.join(choices)}, or several "
+                    f"separated by commas ({','.join(choices)})"
+                )
+        return ",".join(items)
+
+    parse.__name__ = "choices"
+    return parse
+
+
+def known_device(text: str) -> str:
+    """A device name or parameter file that loads (``devices.load_device``)."""
+    from devices import DeviceError, load_device
+
+    try:
+        load_device(text)
+    except DeviceError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text

@@ -139,3 +139,104 @@ def test_at_without_a_lever_arm_or_without_force():
         plain[0], "--joints", *home, "--force", *["1"] * device.task_dim, "--at", "0", "0", "0"
     )
     assert_one_line_error(proc, "no lever arm")
+
+
+# ---- non-finite input, joint limits, the force scale, joint names -----------------------------
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"),
+    [
+        (["spbs", "--joints", "inf", "0", "0"], ["--joints", "q0 = inf", "finite"]),
+        (["spbs", "--joints", "0", "nan", "0"], ["--joints", "q1 = nan", "finite"]),
+        (["spbs", "--joints", "0", "0", "0", "1e999", "--deg"], ["q3 = inf"]),  # overflows
+        (["spbs", "--joints", "0", "0", "0", "--force", "nan", "0", "0"], ["--force", "nan"]),
+        (["hiphad", "--joints", "0", "0", "0", "--force", "1", "inf", "1"], ["--force", "inf"]),
+        (
+            ["spbs", "--joints", "0", "0", "0", "--force", "0", "0", "1", "--at", "0", "nan", "0"],
+            ["--at", "RY = nan"],
+        ),
+    ],
+)
+def test_non_finite_input_is_a_one_line_error(args, fragments):
+    proc = host(*args)
+    assert_one_line_error(proc, *fragments)
+    assert "math domain error" not in proc.stderr and proc.stdout == ""
+
+
+def test_joints_outside_their_limits_are_computed_with_a_warning():
+    proc = host("spbs", "--joints", "50", "0", "0", "0.08", "--deg", "--json")
+    assert proc.returncode == 0, proc.stderr
+    warnings = [line for line in proc.stderr.splitlines() if line.startswith("warning: ")]
+    assert len(warnings) == 2, proc.stderr
+    assert "joint q0 = 0.872665 rad (50 deg) is outside its limits" in warnings[0]
+    assert "[-45, 45] deg" in warnings[0]
+    assert "joint q3 = 0.08 m is outside its limits [-0.05, 0.05] m" in warnings[1]
+    out = json.loads(proc.stdout)  # stdout stays one JSON object
+    assert out["warnings"] == [w.removeprefix("warning: ") for w in warnings]
+    inside = host("spbs", "--joints", "40", "0", "0", "--deg", "--json")
+    assert inside.returncode == 0 and inside.stderr == ""
+    assert json.loads(inside.stdout)["warnings"] == []
+
+
+def test_hiphad_torques_include_its_force_scale():
+    # at 90 deg the first crank is singular: force scale 0, and so are the torques
+    out = host_json("hiphad", "--joints", "90", "0", "0", "--deg", "--force", "1", "1", "1")
+    assert out["force_scale"] == 0.0
+    assert out["torques"] == [0.0, 0.0, 0.0]
+    # at 89.5 deg the fade-out is partial: every torque is l1 cos(theta) F times the scale
+    out = host_json("hiphad", "--joints", "89.5", "0", "0", "--deg", "--force", "1", "2", "3")
+    scale = out["force_scale"]
+    assert 0.0 < scale < 1.0
+    l1 = load_device("hiphad").geometry.l1_m
+    unscaled = [l1 * math.cos(q) * f for q, f in zip(out["joints"], (1, 2, 3), strict=True)]
+    assert out["torques"] == pytest.approx([scale * t for t in unscaled], rel=1e-12)
+
+
+def test_the_text_output_says_the_force_scale_is_applied():
+    proc = host("hiphad", "--joints", "90", "0", "0", "--deg", "--force", "1", "1", "1")
+    assert proc.returncode == 0, proc.stderr
+    assert "force scale applied" in proc.stdout
+    assert "force scale (singularity fade-out)" in proc.stdout
+    assert "q0 = 1.5708 rad (90 deg) is outside its limits" in proc.stderr
+
+
+def test_joints_are_named_q0_to_q3_as_in_recordings():
+    from runtime.recording import RECORD_COLUMNS
+
+    out = host_json("spbs", "--joints", "0", "0", "0", "0.01")
+    assert out["joint_names"] == ["q0", "q1", "q2", "q3"]
+    assert set(out["joint_names"]) <= set(RECORD_COLUMNS)
+    proc = host("spbs", "--joints", "0", "0", "0", "0.01", "--force", "0", "0", "1")
+    assert proc.returncode == 0, proc.stderr
+    rows = [line.strip("│ ").split()[0] for line in proc.stdout.splitlines() if "rad" in line]
+    assert rows[:3] == ["q0", "q1", "q2"]
+    assert "q3" in proc.stdout and "q4" not in proc.stdout
+    assert "torques q0, q1, q2, q3" in proc.stdout
+    wrong = host("spbs", "--joints", "1", "2")
+    assert "q0 rad, q1 rad, q2 rad, q3 m" in wrong.stderr
+
+
+# ---- the same rules on the pure functions --------------------------------------------------------
+
+
+def test_pure_functions_refuse_non_finite_values_and_report_the_loop_torques():
+    from host.cli import CliError
+    from host.commands.kinematics import joint_configuration, kinematics_report, limit_warnings
+
+    spbs = load_device("spbs")
+    with pytest.raises(CliError, match=r"--joints: q2 = inf is not a finite number"):
+        joint_configuration(spbs, [0.0, 0.0, math.inf], deg=False)
+    with pytest.raises(CliError, match=r"--joints: q0 = nan"):
+        kinematics_report(spbs, (math.nan, 0.0, 0.0, 0.0))
+    with pytest.raises(CliError, match=r"--force: component 2 = -inf"):
+        kinematics_report(spbs, spbs.home(), force=(0.0, 0.0, -math.inf))
+    assert limit_warnings(spbs, spbs.home()) == []
+    assert len(limit_warnings(spbs, (1.0, -1.0, 0.0, 0.0))) == 2
+    for name in available_devices():
+        device = load_device(name)
+        q = device.home()
+        force = tuple(float(i + 1) for i in range(device.task_dim))
+        report = kinematics_report(device, q, force=force)
+        assert report["torques"] == pytest.approx(list(device.joint_torques(q, force)))
+        assert report["force_scale"] == device.force_scale(device.condition_number(q))

@@ -1,0 +1,141 @@
+"""``python -m bench``'s arguments: every bad value is one line on stderr and exit status 2,
+before anything is measured (bench/__main__.py and the benchmarks' add_arguments). Nothing
+here runs a benchmark: in process, the measuring functions are replaced by ones that fail."""
+
+from __future__ import annotations
+
+import argparse
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+import bench.__main__ as bench_main
+from bench.timing import comma_choices, known_device, positive_float, positive_int
+
+REPO = Path(__file__).resolve().parents[1]
+
+#: (arguments, what the one line must say)
+BAD_ARGUMENTS = [
+    (["loop", "--transport", "foo"], ["--transport", "'foo'", "udp or tcp"]),
+    (["loop", "--transport", "udp,quic"], ["--transport", "'quic'"]),
+    (["loop", "--driver", "threads"], ["--driver", "'threads'", "asyncio or busy-poll"]),
+    (["loop", "--rx-bytes", "9"], ["--rx-bytes", "9"]),
+    (["loop", "--tx-bytes", "100"], ["--tx-bytes", "100"]),
+    (["loop", "--duration", "0"], ["--duration", "> 0"]),
+    (["loop", "--duration", "nan"], ["--duration", "'nan'"]),
+    (["emulator", "--commands", "0"], ["--commands", ">= 1", "got 0"]),
+    (["emulator", "--commands", "many"], ["--commands", "'many'"]),
+    (["emulator", "--device", "no_such_device"], ["--device", "unknown device 'no_such_device'"]),
+    (["codec", "--number", "0"], ["--number", ">= 1"]),
+    (["codec", "--repeat", "-3"], ["--repeat", ">= 1"]),
+    (["kinematics", "--device", "warp"], ["--device", "unknown device 'warp'", "spbs"]),
+    (["sweep", "--trials", "0"], ["--trials", ">= 1"]),
+    (["sweep", "--duration", "-1"], ["--duration", "> 0"]),
+    (["sweep", "--transport", "foo"], ["--transport", "'foo'"]),
+    (["sweep", "--sizes", "7:16"], ["--sizes", "'7:16'"]),
+    (["sweep", "--json", "/no/such/dir/rows.json"], ["--json", "no directory /no/such/dir"]),
+    (["nosuch"], ["invalid choice", "'nosuch'"]),
+]
+
+
+def run_bench(*args: str) -> subprocess.CompletedProcess[str]:
+    return subprocess.run(
+        [sys.executable, "-m", "bench", *args],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+
+
+@pytest.mark.integration
+@pytest.mark.parametrize(
+    ("args", "fragments"), BAD_ARGUMENTS, ids=[" ".join(a) for a, _ in BAD_ARGUMENTS]
+)
+def test_bad_arguments_are_one_line_exit_2_through_the_command_line(args, fragments):
+    proc = run_bench(*args)
+    assert proc.returncode == 2, proc.stderr + proc.stdout
+    assert "Traceback" not in proc.stderr
+    lines = proc.stderr.strip().splitlines()
+    assert len(lines) == 1, proc.stderr
+    assert lines[0].startswith("error: ")
+    for fragment in fragments:
+        assert fragment in lines[0], lines[0]
+    assert proc.stdout == ""  # no table, no progress: nothing was measured
+
+
+@pytest.fixture
+def nothing_is_measured(monkeypatch):
+    """Replace every benchmark's measuring entry point with one that fails the test."""
+    import bench.codec
+    import bench.emulator
+    import bench.kinematics
+    import bench.loop
+    import bench.sweep
+
+    def measured(*args, **kwargs):
+        raise AssertionError("a benchmark ran although its arguments were bad")
+
+    for module, name in (
+        (bench.codec, "measure"),
+        (bench.kinematics, "measure"),
+        (bench.emulator, "measure"),
+        (bench.loop, "measure"),
+        (bench.sweep, "sweep"),
+        (bench.loop, "ping_measure"),
+        (bench.sweep, "ping_measure"),
+    ):
+        monkeypatch.setattr(module, name, measured)
+
+
+@pytest.mark.parametrize(
+    ("args", "fragments"), BAD_ARGUMENTS, ids=[" ".join(a) for a, _ in BAD_ARGUMENTS]
+)
+def test_the_checks_fire_before_anything_is_measured(args, fragments, nothing_is_measured, capsys):
+    try:
+        status = bench_main.main(args)
+    except SystemExit as exc:  # argparse's refusal
+        status = exc.code
+    assert status == 2
+    err = capsys.readouterr().err
+    assert err.count("\n") == 1 and err.startswith("error: ")
+
+
+def test_value_types():
+    assert positive_int("3") == 3
+    assert positive_float("0.25") == 0.25
+    for bad in ("0", "-1", "x", "1.5"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            positive_int(bad)
+    for bad in ("0", "-0.1", "inf", "nan", "x"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            positive_float(bad)
+    transports = comma_choices("udp", "tcp")
+    assert transports(" udp , tcp") == "udp,tcp" and transports("tcp") == "tcp"
+    for bad in ("", ",", "foo", "udp,foo"):
+        with pytest.raises(argparse.ArgumentTypeError):
+            transports(bad)
+    assert known_device("spbs") == "spbs"
+    with pytest.raises(argparse.ArgumentTypeError, match="unknown device 'warp'"):
+        known_device("warp")
+
+
+@pytest.mark.integration
+def test_help_texts_cite_nothing_a_user_does_not_have():
+    texts = [run_bench("--help").stdout]
+    for name in bench_main.BENCHMARKS:
+        proc = run_bench(name, "--help")
+        assert proc.returncode == 0, proc.stderr
+        texts.append(proc.stdout)
+    for command in ("kinematics", "plot"):
+        proc = subprocess.run(
+            [sys.executable, "-m", "host", command, "--help"],
+            cwd=REPO, capture_output=True, text=True, timeout=60,
+        )  # fmt: skip
+        texts.append(proc.stdout)
+    for text in texts:
+        lowered = text.lower()
+        for banned in ("issue", "performance.md", "../shared", "seed 0", "seed-0", "the seed"):
+            assert banned not in lowered, (banned, text)
