@@ -17,7 +17,7 @@ import time
 
 from host.link import LockStepCore
 from host.transport import connect_error
-from protocol.errors import HapticError, HapticTimeoutError, LinkLostError
+from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
 from protocol.framing import FrameReassembler
 
 clock = time.perf_counter
@@ -28,12 +28,13 @@ class BusyPollLink:
 
     def __init__(self, kind: str, host: str, port: int) -> None:
         if kind not in ("udp", "tcp"):
-            raise ValueError(f"transport must be udp or tcp, got {kind!r}")
+            raise ConfigurationError(f"transport must be udp or tcp, got {kind!r}")
         self.kind = kind
         self.host = host
         self.port = port
         self.sock: socket.socket | None = None
         self.local_port: int | None = None
+        self._frames: FrameReassembler | None = None
 
     @property
     def address(self) -> str:
@@ -140,6 +141,60 @@ class BusyPollLink:
                         send(out)
             if now >= end:
                 return
+
+    async def exchange(
+        self, core: LockStepCore, command: bytes, *, first_reply_timeout_s: float = 1.0
+    ) -> None:
+        """Send ``command`` and spin until the core has taken its reply. It spins in the
+        calling thread: a loop the user owns with this driver holds its core while it waits,
+        which is what busy polling is for."""
+        self.spin_exchange(core, command, first_reply_timeout_s)
+
+    def spin_exchange(self, core: LockStepCore, command: bytes, first_reply_timeout_s: float):
+        sock = self.sock
+        recv, send = sock.recv, sock.send
+        if self.kind == "tcp" and self._frames is None:
+            self._frames = FrameReassembler(core.rx.size)
+        frames = self._frames if self.kind == "tcp" else None
+        start = clock()
+        send(command)
+        while core.outstanding:
+            try:
+                data = recv(65536)
+            except BlockingIOError:
+                now = clock()
+                if now >= core.deadline:
+                    if core.got_first_sample:
+                        out = core.on_timeout(now)  # may raise LinkLostError
+                    elif now - start > first_reply_timeout_s:
+                        raise HapticTimeoutError(
+                            f"cannot reach the box at {self.address} over {self.kind}: "
+                            f"no reply within {first_reply_timeout_s:g} s"
+                        ) from None
+                    else:
+                        out = core.start(now)  # the first exchange is the all-zero start
+                    if out is not None:
+                        send(out)
+                continue
+            except OSError as exc:
+                if core.got_first_sample:
+                    raise LinkLostError(f"link lost: {exc.strerror or exc}") from None
+                raise HapticError(
+                    f"cannot reach the box at {self.address} over {self.kind}: "
+                    f"{exc.strerror or exc}"
+                ) from None
+            if not data:
+                raise LinkLostError("link lost: the box closed the connection")
+            now = clock()
+            if frames is None:
+                out = core.on_sample(data, now)
+                if out is not None:
+                    send(out)
+            else:
+                for frame in frames.feed(data):
+                    out = core.on_sample(frame, now)
+                    if out is not None:
+                        send(out)
 
     def send_final(self, commands: list[bytes]) -> None:
         if self.sock is None:

@@ -50,22 +50,31 @@ def limit_torques(tau: Sequence[float], limits: Sequence[float]) -> tuple[tuple[
 
 
 class Controller:
-    """The haptic loop's pure core for one device and one scene."""
+    """The haptic loop's pure core for one device: ``sense`` turns a sample into the device's
+    state, ``command_force`` / ``command_torques`` turn a force or joint torques into the
+    volts to send (limit and safety rules applied), and ``cycle`` is both around a scene.
+
+    ``scene`` may be None for a loop the user owns (``HapticDevice.step``); then ``cycle``
+    only senses and returns None, and the user's command goes out through ``command_*``.
+    ``armed`` False renders nothing (zero commands, zero recorded force) while the loop
+    still runs in full, so that its rate can be measured before a scene is accepted.
+    """
 
     def __init__(
         self,
         device: DeviceModel,
-        scene: SceneLike,
+        scene: SceneLike | None,
         *,
         torque_limits: Sequence[float] | None = None,
         velocity_cutoff_hz: float = DEFAULT_VELOCITY_CUTOFF_HZ,
         record: Callable[[tuple], object] | None = None,
+        armed: bool = True,
     ) -> None:
         self.device = device
         self.scene = scene
         self.n_joints = device.n_joints
         self.position_dim = getattr(device, "position_dim", None) or device.task_dim
-        if scene.dim != self.position_dim:
+        if scene is not None and scene.dim != self.position_dim:
             raise DeviceError(
                 f"scene {scene.name!r} is {scene.dim}-D but device {device.name!r} moves its "
                 f"tip in {self.position_dim}-D"
@@ -85,6 +94,9 @@ class Controller:
         self._pad = (0.0,) * (4 - self.n_joints)
         extra = device.task_dim - self.position_dim  # e.g. the twin pantograph's moment
         self._force_pad = (0.0,) * extra if extra else None
+        self._zero_force = (0.0,) * self.position_dim
+        self._zero_torques = (0.0,) * self.n_joints
+        self.armed = armed
         self.reset()
 
     def reset(self) -> None:
@@ -92,10 +104,15 @@ class Controller:
         self._prev_tip: tuple[float, ...] | None = None
         self._prev_t: float | None = None
         self.velocity: tuple[float, ...] = (0.0,) * self.position_dim
+        self.counts: tuple[int, ...] = (0, 0, 0, 0)
         self.q: tuple[float, ...] = (NAN,) * self.n_joints
         self.tip: tuple[float, ...] = (NAN,) * self.position_dim
-        self.force: tuple[float, ...] = (0.0,) * self.position_dim
-        self.torques: tuple[float, ...] = (0.0,) * self.n_joints
+        self.force: tuple[float, ...] = self._zero_force
+        self.torques: tuple[float, ...] = self._zero_torques
+        self.t = NAN
+        self.dt = 0.0
+        self.rtt_us = NAN
+        self.sensed = False
         self.clamped = False
         self.cycles = 0
         self.clamped_cycles = 0
@@ -104,19 +121,25 @@ class Controller:
         self.last_fault: str | None = None
         self.faulted_cycles = 0
 
-    def cycle(self, counts: Sequence[int], now: float, rtt_us: float = NAN) -> tuple[float, ...]:
-        """One haptic cycle: raw 16-bit counts (4 channels) at time ``now`` (s) -> the four
-        amplifier input voltages to send."""
+    # ---- the two halves -------------------------------------------------------------------
+
+    def sense(self, counts: Sequence[int], now: float, rtt_us: float = NAN) -> bool:
+        """Raw 16-bit counts (4 channels) at ``now`` (s) -> ``counts`` (unwrapped), ``q``,
+        ``tip`` and the filtered tip ``velocity``. False (and ``last_fault`` says why) when
+        forward kinematics has no valid solution; the state keeps its last valid values."""
         self.cycles += 1
-        device = self.device
         total = self._unwrapper.update(counts)
+        self.counts = tuple(total)
+        self.t = now
+        self.rtt_us = rtt_us
         try:
-            q = device.counts_to_joints(total)
-            tip_full = device.tip(q)
+            q = self.device.counts_to_joints(total)
+            tip_full = self.device.tip(q)
         except DeviceError as exc:
-            return self._zero(f"forward kinematics: {exc}", total, now, rtt_us)
-        pdim = self.position_dim
-        tip = tip_full if self._force_pad is None else tuple(tip_full[:pdim])
+            self.last_fault = f"forward kinematics: {exc}"
+            self.sensed = False
+            return False
+        tip = tip_full if self._force_pad is None else tuple(tip_full[: self.position_dim])
         prev_t = self._prev_t
         dt = 0.0 if prev_t is None else now - prev_t
         if dt > 0.0:
@@ -125,19 +148,43 @@ class Controller:
             self.velocity = tuple([v + a * ((x - p) / dt - v) for v, x, p in old])
         self._prev_tip = tip
         self._prev_t = now
-        force = self.scene.force(tip, self.velocity, dt)
+        self.dt = dt
+        self.q, self.tip = q, tip
+        self.sensed = True
+        return True
+
+    def command_force(self, force: Sequence[float]) -> tuple[float, ...]:
+        """The four amplifier volts for a Cartesian ``force`` (N) at the tip, at the state
+        last sensed: the device's static map, the direction-keeping torque limit, volts."""
+        if not self.sensed:
+            return self._zero(self.last_fault or "no valid state sensed yet")
+        pdim = self.position_dim
         if len(force) != pdim:
-            return self._zero(f"scene returned {len(force)} components", total, now, rtt_us)
+            return self._zero(f"force has {len(force)} components, the tip moves in {pdim}-D")
+        if not self.armed:
+            force = self._zero_force
         full_force = force if self._force_pad is None else (*force, *self._force_pad)
         try:
-            tau = device.joint_torques(q, full_force)
+            tau = self.device.joint_torques(self.q, full_force)
         except DeviceError as exc:
-            return self._zero(f"force mapping: {exc}", total, now, rtt_us)
+            return self._zero(f"force mapping: {exc}")
+        return self._finish(tuple(force), tau)
+
+    def command_torques(self, torques: Sequence[float]) -> tuple[float, ...]:
+        """The four amplifier volts for joint ``torques`` (N*m, or N for a prismatic joint),
+        after the same direction-keeping limit."""
+        if len(torques) != self.n_joints:
+            return self._zero(f"{len(torques)} torques given, the device has {self.n_joints}")
+        if not self.armed:
+            torques = self._zero_torques
+        return self._finish(self._zero_force, tuple(torques))
+
+    def _finish(self, force: tuple[float, ...], tau) -> tuple[float, ...]:
         tau, scale = limit_torques(tau, self.torque_limits)
         volts = self._volts_of(tau)
         if not math.isfinite(sum(volts) + sum(force)):
-            return self._zero("non-finite force or torque", total, now, rtt_us)
-        self.q, self.tip, self.force, self.torques = q, tip, force, tau
+            return self._zero("non-finite force or torque")
+        self.force, self.torques = force, tau
         self.clamped = scale < 1.0
         if self.clamped:
             self.clamped_cycles += 1
@@ -150,23 +197,39 @@ class Controller:
             if abs(t) > mt[i]:
                 mt[i] = abs(t)
         if self._record is not None:
-            self._record(self._row(now, total, q, tip, force, tau, rtt_us))
+            self._record(self._row(force, tau))
         return (*volts, *self._pad)
 
-    def _zero(self, why: str, total, now: float, rtt_us: float) -> tuple[float, ...]:
+    # ---- the framework-owned loop ---------------------------------------------------------
+
+    def cycle(
+        self, counts: Sequence[int], now: float, rtt_us: float = NAN
+    ) -> tuple[float, ...] | None:
+        """One haptic cycle: raw counts at ``now`` -> the four amplifier volts to send (None
+        when there is no scene: the user's loop sends its own command)."""
+        if not self.sense(counts, now, rtt_us):
+            if self.scene is None:
+                return None
+            return self._zero(self.last_fault)
+        scene = self.scene
+        if scene is None:
+            return None
+        return self.command_force(scene.force(self.tip, self.velocity, self.dt))
+
+    def _zero(self, why: str | None) -> tuple[float, ...]:
         self.last_fault = why
         self.faulted_cycles += 1
-        self.force = (0.0,) * self.position_dim
-        self.torques = (0.0,) * self.n_joints
+        self.force = self._zero_force
+        self.torques = self._zero_torques
         self.clamped = False
         if self._record is not None:
-            self._record(self._row(now, total, self.q, self.tip, self.force, self.torques, rtt_us))
+            self._record(self._row(self.force, self.torques))
         return ZERO_VOLTS
 
-    def _row(self, now, total, q, tip, force, tau, rtt_us) -> tuple:
+    def _row(self, force, tau) -> tuple:
         nan = NAN
-        q4 = (*q, nan, nan, nan, nan)[:4]
-        tip3 = (*tip, 0.0, 0.0, 0.0)[:3]
+        q4 = (*self.q, nan, nan, nan, nan)[:4]
+        tip3 = (*self.tip, 0.0, 0.0, 0.0)[:3]
         f3 = (*force, 0.0, 0.0, 0.0)[:3]
         t4 = (*tau, nan, nan, nan, nan)[:4]
-        return (now, *total, *q4, *tip3, *f3, *t4, rtt_us)
+        return (self.t, *self.counts, *q4, *tip3, *f3, *t4, self.rtt_us)

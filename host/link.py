@@ -13,6 +13,9 @@ Rules (docs/design.md, "Safety", host side):
   nothing is resent; after ``max_consecutive_losses`` timeouts in a row the link is lost
   (``LinkLostError``);
 - stopping sends all-zero commands flagged STOPPING.
+
+When the controller's ``cycle`` returns None (a loop the user owns, ``HapticDevice.step``),
+the core sends nothing after a sample; the next command goes out through ``command``.
 """
 
 from __future__ import annotations
@@ -22,7 +25,7 @@ from collections.abc import Callable
 from host.controller import ZERO_VOLTS, Controller
 from host.stats import LinkStats
 from protocol.codes import ControlFlags, SampleStatus
-from protocol.errors import LinkLostError
+from protocol.errors import LinkLostError, LocalProtocolError
 from protocol.layouts import PacketLayout
 from protocol.sequence import seq_diff
 
@@ -49,7 +52,7 @@ class LockStepCore:
         resend: bool = True,
     ) -> None:
         if rx.kind != "sample" or tx.kind != "control":
-            raise ValueError("rx must be a sample layout and tx a control layout")
+            raise LocalProtocolError("rx must be a sample layout and tx a control layout")
         self.controller = controller
         self.rx = rx
         self.tx = tx
@@ -103,7 +106,8 @@ class LockStepCore:
 
     def start(self, now: float) -> bytes:
         """The all-zero command that starts the loop."""
-        self._t0 = now
+        if self._t0 is None:
+            self._t0 = now
         return self._send(self._command(ZERO_VOLTS, now), now)
 
     def on_sample(self, data: bytes, now: float) -> bytes | None:
@@ -143,8 +147,33 @@ class LockStepCore:
         rtt = now - self._sent_at
         stats.on_cycle(now, rtt)
         volts = self.controller.cycle(values[0:4], now, rtt * 1e6)
+        if volts is None:  # the user's loop decides the next command
+            return None
         self._last_volts = volts
         return self._send(self._command(volts, now), now)
+
+    def command(self, volts, now: float) -> bytes:
+        """The command carrying ``volts``, to send now (a loop the user owns); its reply is
+        awaited like any other, resends and link-loss rules included."""
+        self._last_volts = volts
+        return self._send(self._command(volts, now), now)
+
+    def new_run(self, controller: Controller) -> None:
+        """Start counting a new run with ``controller`` on the same link: fresh statistics,
+        while the sequence state carries on (the box tells a new command from a resend by
+        the sample sequence number it echoes)."""
+        self.controller = controller
+        self.stats = LinkStats()
+        self.malformed = 0
+        self.box_fault_seen = False
+        self.got_first_sample = False
+        self._outstanding = False
+        self._consecutive_losses = 0
+
+    @property
+    def outstanding(self) -> bool:
+        """A command is waiting for its reply."""
+        return self._outstanding
 
     @property
     def deadline(self) -> float:

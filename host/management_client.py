@@ -52,20 +52,23 @@ class ManagementClient:
 
     @classmethod
     async def connect(
-        cls, host: str, port: int, timeout_s: float = DEFAULT_TIMEOUT_S
+        cls, host: str, port: int, timeout_s: float = DEFAULT_TIMEOUT_S, *, hint: str = ""
     ) -> ManagementClient:
+        """Open the management connection; ``hint`` ends the message of a failure (for
+        example how to do without the management channel)."""
         address = f"{host}:{port}"
+        tail = f"; {hint}" if hint else ""
         try:
             reader, writer = await asyncio.wait_for(asyncio.open_connection(host, port), timeout_s)
         except TimeoutError:
             raise HapticTimeoutError(
                 f"cannot reach the box's management port {address}: no answer within "
-                f"{timeout_s:g} s (use --raw for a box without a management channel)"
+                f"{timeout_s:g} s{tail}"
             ) from None
         except OSError as exc:
             raise HapticError(
                 f"cannot reach the box's management port {address}: {exc.strerror or exc} "
-                "(is the box running? use --raw for a box without a management channel)"
+                f"(is the box running?){tail}"
             ) from None
         client = cls(reader, writer, address)
         client.timeout_s = timeout_s

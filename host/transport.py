@@ -3,7 +3,9 @@ layer 2). They own the sockets and the timers; every decision is the core's.
 
 ``open_data_link(kind, host, port)`` connects (so that the local port is known before the box
 is claimed), ``DataLink.run(core, ...)`` runs the loop until the duration is over, the stop
-event is set, or the link fails; ``DataLink.send_final(...)`` sends the stopping commands.
+event is set, or the link fails; ``DataLink.exchange(core, command)`` sends one command of a
+loop the user owns and returns when its reply has been taken; ``DataLink.send_final(...)``
+sends the stopping commands. ``DataLink`` is the ``asyncio`` driver (``host.drivers``).
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ import socket
 import time
 
 from host.link import LockStepCore
-from protocol.errors import HapticError, HapticTimeoutError, LinkLostError
+from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
 from protocol.framing import FrameReassembler
 
 clock = time.perf_counter
@@ -76,6 +78,7 @@ class DataLink:
         self._core: LockStepCore | None = None
         self._done: asyncio.Future | None = None
         self._send = None
+        self._stepping = False
 
     @property
     def address(self) -> str:
@@ -117,6 +120,8 @@ class DataLink:
             return
         if out is not None:
             self._send(out)
+        elif self._stepping and not core.outstanding:
+            self._finish()  # the reply to the user's command has been taken
 
     def _on_error(self, exc: BaseException) -> None:
         done = self._done
@@ -160,6 +165,27 @@ class DataLink:
             for w in waiters:
                 w.cancel()
             await asyncio.gather(*waiters, return_exceptions=True)
+
+    async def exchange(
+        self, core: LockStepCore, command: bytes, *, first_reply_timeout_s: float = 1.0
+    ) -> None:
+        """Send ``command`` (built by ``core.command``) and return once the core has taken
+        its reply; resends and the link-loss rule apply while waiting."""
+        loop = asyncio.get_running_loop()
+        self._core = core
+        self._done = loop.create_future()
+        if self.kind == "tcp" and self.frames is None:
+            self.frames = FrameReassembler(core.rx.size)
+        self._stepping = True
+        timer = asyncio.create_task(self._resend_timer(core, first_reply_timeout_s))
+        try:
+            self._send(command)
+            await self._done
+        finally:
+            self._stepping = False
+            self._core = None
+            timer.cancel()
+            await asyncio.gather(timer, return_exceptions=True)
 
     def _finish(self) -> None:
         if self._done is not None and not self._done.done():
@@ -221,7 +247,7 @@ class DataLink:
 
 async def open_data_link(kind: str, host: str, port: int, timeout_s: float = 1.0) -> DataLink:
     if kind not in ("udp", "tcp"):
-        raise ValueError(f"transport must be udp or tcp, got {kind!r}")
+        raise ConfigurationError(f"transport must be udp or tcp, got {kind!r}")
     link = DataLink(kind, host, port)
     await link.connect(timeout_s)
     return link

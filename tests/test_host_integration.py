@@ -14,9 +14,9 @@ import numpy as np
 import pytest
 
 from devices import load_device
-from host.recorder import read_recording
 from host.rendering.scene import load_scene
 from host.testing import EmulatorProcess
+from runtime.recording import read_recording
 
 pytestmark = pytest.mark.integration
 
@@ -58,7 +58,7 @@ def test_wall_push_force_follows_k_depth_and_torques_stay_limited(transport, tmp
     if transport == "tcp":
         assert result["lost"] == 0  # TCP retransmits by itself: the host never resends
 
-    cols, meta = read_recording(record)
+    meta, cols = read_recording(record)
     assert meta["device"] == "spbs" and len(cols["t"]) == result["cycles"]
     k, wall_z = wall_stiffness()
     depth = cols["tip_z"] - wall_z

@@ -3,24 +3,36 @@
 from __future__ import annotations
 
 import argparse
+import math
 
 from host.cli import CliError
+from host.device import check_port
+from host.device import parse_das as _parse_das
+from protocol.errors import ConfigurationError
 
 DEFAULT_DAS = "127.0.0.1:5005"
 
 
 def parse_das(text: str) -> tuple[str, int]:
     """``HOST:PORT`` -> (host, port), with a message a person can act on."""
-    host, sep, port = text.rpartition(":")
-    if not sep or not host:
-        raise CliError(f"--das wants HOST:PORT, got {text!r} (for example 127.0.0.1:5005)")
+    return _parse_das(text, "--das")
+
+
+def mgmt_port(args: argparse.Namespace) -> int | None:
+    """``--mgmt-port``, range-checked like ``--das``."""
+    if args.mgmt_port is None:
+        return None
     try:
-        number = int(port)
-    except ValueError:
-        raise CliError(f"--das port {port!r} is not a number") from None
-    if not 0 < number < 65536:
-        raise CliError(f"--das port {number} is not between 1 and 65535")
-    return host.strip("[]"), number
+        return check_port(args.mgmt_port, "--mgmt-port")
+    except ConfigurationError as exc:
+        raise CliError(str(exc)) from None
+
+
+def timeout_s(args: argparse.Namespace) -> float:
+    """``--timeout``, a positive finite number of seconds."""
+    if not (math.isfinite(args.timeout) and args.timeout > 0):
+        raise CliError(f"--timeout must be a positive number of seconds, got {args.timeout:g}")
+    return args.timeout
 
 
 def add_das_arguments(parser: argparse.ArgumentParser) -> None:
@@ -34,6 +46,7 @@ def add_das_arguments(parser: argparse.ArgumentParser) -> None:
         "--mgmt-port",
         type=int,
         default=None,
+        metavar="PORT",
         help="the box's management port (default: the data port + 1)",
     )
     parser.add_argument(

@@ -1,6 +1,8 @@
-"""The demo: start an emulated box (SPBS, the wall-push operator: the seed's experiment of
-section 4.3) as a subprocess, and run the haptic loop against it with the live dashboard.
-Ctrl-C stops both cleanly."""
+"""The demo: start an emulated box (SPBS, the wall-push operator: the wall experiment of the SPBS
+paper, section 4.3) as a subprocess, and run the haptic loop against it with the live
+dashboard. Ctrl-C stops both cleanly: the emulator runs in a session of its own, so the
+terminal's Ctrl-C reaches only the host, which ends its loop (zeros, release) and then stops
+the emulator."""
 
 from __future__ import annotations
 
@@ -8,29 +10,31 @@ import argparse
 import sys
 
 from host.cli import CliError
-from host.commands.run import add_run_arguments, options_from_args, run_session
+from host.commands.run import add_run_arguments, connect_from_args, report, run_device
 from host.testing import EmulatorProcess, EmulatorStartError
+from runtime.aio import run as run_async
 
 HELP = "run the host against an emulated SPBS box pushing into the virtual wall"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_run_arguments(p)
+    add_run_arguments(p, default_duration_s=10.0)
     p.add_argument(
         "--operator",
         default="wall-push",
         help="the emulator's operator model (default %(default)s)",
     )
     p.add_argument(
-        "--profile", default="none", help="the emulator's timing profile: none or netburner-2010"
+        "--profile",
+        default="none",
+        help="the emulator's timing profile: none or netburner-2010 (default %(default)s)",
     )
-    p.set_defaults(duration=10.0)
 
 
 def run(args: argparse.Namespace) -> int:
     emulator_args = [
         "--device",
-        args.device,
+        str(args.device),
         "--operator",
         args.operator,
         "--profile",
@@ -42,18 +46,17 @@ def run(args: argparse.Namespace) -> int:
     except EmulatorStartError as exc:
         raise CliError(str(exc)) from None
     try:
-        args.das = emulator.das
         args.mgmt_port = emulator.mgmt_port
         args.timeout = 2.0
-        options = options_from_args(args)
+        dev = connect_from_args(args, das=emulator.das)
         dashboard = not (args.json or args.no_dashboard) and sys.stdout.isatty()
         if not args.json:
             print(
                 f"emulated box (device {args.device}, operator {args.operator}) at "
-                f"{emulator.das}; running {options.duration_s:g} s over "
-                f"{options.transport.upper()}",
+                f"{emulator.das}; running {args.duration:g} s over {args.transport.upper()}",
                 flush=True,
             )
-        return run_session(options, dashboard=dashboard, as_json=args.json)
+        result = run_async(run_device(dev, args, dashboard=dashboard))
+        return report(dev, result, as_json=args.json)
     finally:
         emulator.stop()

@@ -11,13 +11,16 @@ import math
 import sys
 from pathlib import Path
 
+import host
 from devices import DEFAULT_DEVICE, available_devices
 from host.cli import CliError
-from host.commands.common import add_das_arguments, parse_das
-from host.session import DRIVERS, HostSession, RunOptions, RunResult
-from protocol.errors import HapticError, LinkLostError
+from host.commands.common import add_das_arguments, mgmt_port, parse_das, timeout_s
+from host.device import HapticDevice
+from host.drivers import available_drivers
+from host.results import RunResult
 from runtime.aio import run as run_async
 from runtime.options import add_packet_size_arguments
+from runtime.recording import check_recording_path
 
 HELP = "run the haptic loop against a box (real or emulated)"
 
@@ -27,7 +30,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     add_run_arguments(p)
 
 
-def add_run_arguments(p: argparse.ArgumentParser) -> None:
+def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float | None = None):
+    """The options of a run; ``default_duration_s`` None runs until Ctrl-C."""
     p.add_argument(
         "--transport",
         choices=("udp", "tcp"),
@@ -43,14 +47,17 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--scene",
         default="wall",
-        help="scene name (see host/scenes) or a .toml scene file (default %(default)s)",
+        help="scene name (wall, sphere, friction-wall, pixel-grid, planar-block, ...) or a .toml "
+        "scene file (default %(default)s)",
     )
     p.add_argument(
         "--duration",
         type=float,
-        default=None,
+        default=default_duration_s,
         metavar="S",
-        help="stop after S seconds (default: run until Ctrl-C)",
+        help="stop after S seconds (default: run until Ctrl-C)"
+        if default_duration_s is None
+        else "stop after S seconds (default %(default)g; Ctrl-C stops earlier)",
     )
     add_packet_size_arguments(
         p,
@@ -71,6 +78,11 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
         help="record every cycle to FILE (.csv, or .npz); plot it with python -m host plot FILE",
     )
     p.add_argument(
+        "--force",
+        action="store_true",
+        help="overwrite the --record file if it exists (default: refuse)",
+    )
+    p.add_argument(
         "--torque-limit",
         type=float,
         default=None,
@@ -86,7 +98,7 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--driver",
-        choices=DRIVERS,
+        choices=available_drivers(),
         default="asyncio",
         help="asyncio event loop (default), or busy-poll: a thread spinning on a non-blocking "
         "socket (lower latency, one core at 100%%)",
@@ -101,84 +113,76 @@ def add_run_arguments(p: argparse.ArgumentParser) -> None:
     )
 
 
-def options_from_args(args: argparse.Namespace) -> RunOptions:
-    host, port = parse_das(args.das)
+def connect_from_args(args: argparse.Namespace, das: str | None = None) -> HapticDevice:
+    """The ``HapticDevice`` the arguments describe (not opened yet)."""
+    parse_das(args.das if das is None else das)  # the --das wording for a bad address
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError("--duration must be a positive number of seconds")
     if args.torque_limit is not None and not (
         math.isfinite(args.torque_limit) and args.torque_limit > 0
     ):
         raise CliError("--torque-limit must be a positive number of N*m")
-    return RunOptions(
-        host=host,
-        port=port,
-        mgmt_port=args.mgmt_port,
-        transport=args.transport,
+    return host.connect(
+        args.das if das is None else das,
         device=args.device,
-        scene=args.scene,
-        duration_s=args.duration,
+        transport=args.transport,
+        driver=args.driver,
         rx_bytes=args.rx_bytes,
         tx_bytes=args.tx_bytes,
         raw=args.raw,
-        record=args.record,
-        connect_timeout_s=args.timeout,
-        stability=args.stability,
+        mgmt_port=mgmt_port(args),
         torque_limit_nm=args.torque_limit,
-        driver=args.driver,
+        connect_timeout_s=timeout_s(args),
     )
 
 
-def result_json(result: RunResult) -> dict:
-    out = result.as_dict()
-    out["rtt_us"] = {k: _round(v) for k, v in out["rtt_us"].items()}
-    out["period_us"] = {k: _round(v) for k, v in out["period_us"].items()}
-    out["rate_hz"] = _round(out["rate_hz"])
-    out["max_force_n"] = _round(out["max_force_n"], 6)
-    out["max_torque_nm"] = [_round(x, 6) for x in out["max_torque_nm"]]
-    return out
+async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: bool) -> RunResult:
+    """Open ``dev``, run the loop the arguments ask for, close it (zeros, release)."""
+    dim = getattr(dev.model, "position_dim", None) or dev.model.task_dim
+    scene = host.as_scene(args.scene, dim)  # a bad scene is refused before any connection
+    if args.record is not None:  # and so is a recording that would overwrite a file
+        check_recording_path(args.record, overwrite=args.force)
+    async with dev:
+        run = dev.run(
+            scene,
+            duration_s=args.duration,
+            record=args.record,
+            overwrite=args.force,
+            stability=args.stability,
+        )
+        if not dashboard:
+            return await run
+        from host.dashboard import Dashboard
+
+        with Dashboard(dev.snapshot):
+            return await run
 
 
-def _round(x: float, digits: int = 1):
-    return None if x is None or not math.isfinite(x) else round(x, digits)
-
-
-def run_session(options: RunOptions, *, dashboard: bool, as_json: bool) -> int:
-    session = HostSession(options)
-    error: HapticError | None = None
-    try:
-        if dashboard:
-            from host.dashboard import Dashboard
-
-            with Dashboard(session.snapshot):
-                result = run_async(session.run())
-        else:
-            result = run_async(session.run())
-    except HapticError as exc:
-        error = exc
-        result = getattr(exc, "result", None) or session.result()
+def report(dev: HapticDevice, result: RunResult, *, as_json: bool) -> int:
+    """Print the result (summary or JSON) and return the exit status."""
     if as_json:
-        print(json.dumps(result_json(result), indent=2))
+        print(json.dumps(result.as_dict(), indent=2))
     else:
         from host.dashboard import format_summary
 
-        print(format_summary(session.snapshot()))
+        print(format_summary(dev.snapshot()))
         for w in result.warnings:
-            print(f"warning: {w}", file=sys.stderr)
+            if w != result.error:
+                print(f"warning: {w}", file=sys.stderr)
         for f in result.faults:
             print(f"fault ({f['source']}): {f['code']}: {f['cause']}", file=sys.stderr)
-    if error is not None:
-        what = "link lost" if isinstance(error, LinkLostError) else "error"
-        message = str(error)
-        if not message.startswith(what):
-            message = f"{what}: {message}"
-        print(message, file=sys.stderr)
-        return 1
-    if any(w.startswith("scene refused") for w in result.warnings):
-        return 1
-    return 0
+    if result.ok:
+        return 0
+    what = result.outcome.value.replace("_", " ")
+    message = result.error or what
+    if not message.startswith(what):
+        message = f"{what}: {message}"
+    print(message, file=sys.stderr)
+    return 1
 
 
 def run(args: argparse.Namespace) -> int:
-    options = options_from_args(args)
+    dev = connect_from_args(args)
     dashboard = not (args.json or args.no_dashboard) and sys.stdout.isatty()
-    return run_session(options, dashboard=dashboard, as_json=args.json)
+    result = run_async(run_device(dev, args, dashboard=dashboard))
+    return report(dev, result, as_json=args.json)

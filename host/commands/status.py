@@ -9,7 +9,7 @@ import json
 from rich.console import Console
 from rich.table import Table
 
-from host.commands.common import add_das_arguments, parse_das
+from host.commands.common import add_das_arguments, mgmt_port, parse_das, timeout_s
 from host.management_client import ManagementClient
 from protocol.codes import FaultCode
 from runtime.aio import run as run_async
@@ -52,8 +52,9 @@ def status_json(status) -> dict:
 
 def run(args: argparse.Namespace) -> int:
     host, port = parse_das(args.das)
-    mgmt = args.mgmt_port if args.mgmt_port is not None else port + 1
-    hello, status = run_async(fetch_status(host, mgmt, args.timeout))
+    mgmt = mgmt_port(args)
+    mgmt = mgmt if mgmt is not None else port + 1
+    hello, status = run_async(fetch_status(host, mgmt, timeout_s(args)))
     data = status_json(status)
     if args.json:
         print(json.dumps(data, indent=2))

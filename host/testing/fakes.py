@@ -13,6 +13,7 @@ from devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
+from protocol.errors import ConfigurationError
 
 ACT = ActuatorSpec(
     torque_constant_nm_per_a=0.02,
@@ -130,5 +131,5 @@ class FakeBoard:
 
     def set_current_limits(self, limits) -> None:
         if any(x > 12.5 for x in limits):
-            raise ValueError("current limit above the amplifier's 12.5 A rating")
+            raise ConfigurationError("current limit above the amplifier's 12.5 A rating")
         self.current_limit_a = tuple(limits)

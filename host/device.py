@@ -1,0 +1,756 @@
+"""A box and the device on it, opened from Python: ``host.connect(...)`` returns a
+``HapticDevice`` to use as ``async with``. Entering greets the box, checks that it drives the
+same device, claims it, configures the packet sizes and clears a latched fault through the
+no-step rule; leaving, whatever ends the block (return, exception, cancellation, Ctrl-C),
+sends zero commands and releases the box. In between:
+
+- ``await dev.run(scene, duration_s=...)``: the framework owns the loop (stability guard,
+  torque limit, statistics, recording), as ``python -m host run`` does;
+- ``await dev.step(force)``: the user owns the loop, one command and one sample per call
+  (the ``dhdSetForce`` / ``getPosition`` habit); ``await dev.read()`` steps with zero force.
+
+Between calls the box is idle: its watchdog latches after 20 ms without commands, and the next
+``run`` or ``step`` clears that fault first (zero commands, then ``clear_fault``). A loop the
+user owns must therefore call ``step`` at least every 20 ms while it renders.
+"""
+
+from __future__ import annotations
+
+import asyncio
+import contextlib
+import math
+import signal
+import time
+from pathlib import Path
+from typing import Any
+
+from devices import DEFAULT_DEVICE, DeviceModel, load_device
+from host.controller import Controller
+from host.drivers import Driver, make_driver
+from host.link import DEFAULT_MAX_CONSECUTIVE_LOSSES, DEFAULT_RESEND_TIMEOUT_S, LockStepCore
+from host.management_client import ManagementClient
+from host.rendering.scene import as_scene
+from host.results import DeviceState, Outcome, RunResult
+from host.telemetry import LoopSnapshot
+from protocol.codes import ErrorCode, FaultCode, SampleStatus
+from protocol.errors import (
+    ConfigurationError,
+    HapticError,
+    HapticTimeoutError,
+    LinkLostError,
+    RemoteError,
+)
+from protocol.layouts import CONTROL_BASE_SIZE, SAMPLE_BASE_SIZE, control_layout, sample_layout
+from protocol.management import MODE_LOCKSTEP, HelloReply, Status
+from runtime.realtime import quiet_gc
+
+#: cycles run with zero force before the stability guard judges the scene at the measured rate
+STABILITY_CHECK_AFTER_CYCLES = 500
+#: a pause between two ``step`` calls longer than this checks the box for a latched fault
+STEP_PAUSE_CHECK_S = 0.015
+RAW_HINT = "for a box without a management channel use raw mode (--raw, or raw=True)"
+
+
+class DeviceMismatchError(HapticError):
+    """The box drives another device than the one the host was given."""
+
+    code = ErrorCode.BAD_VALUE
+
+
+def parse_das(text: str, what: str = "das") -> tuple[str, int]:
+    """``"HOST:PORT"`` -> (host, port), with a message naming ``what`` was wrong."""
+    if not isinstance(text, str):
+        raise ConfigurationError(f"{what} wants 'HOST:PORT', got {text!r}")
+    host, sep, port = text.rpartition(":")
+    if not sep or not host:
+        raise ConfigurationError(
+            f"{what} wants HOST:PORT, got {text!r} (for example 127.0.0.1:5005)"
+        )
+    try:
+        number = int(port)
+    except ValueError:
+        raise ConfigurationError(f"{what} port {port!r} is not a number") from None
+    check_port(number, f"{what} port")
+    return host.strip("[]"), number
+
+
+def check_port(number: Any, what: str) -> int:
+    """A port number 1..65535, or a ConfigurationError naming ``what``."""
+    if isinstance(number, bool) or not isinstance(number, int) or not 0 < number < 65536:
+        raise ConfigurationError(f"{what} {number!r} is not between 1 and 65535")
+    return number
+
+
+def _positive_seconds(value: Any, what: str) -> float:
+    try:
+        x = float(value)
+    except (TypeError, ValueError):
+        raise ConfigurationError(f"{what} must be a number of seconds, got {value!r}") from None
+    if not (math.isfinite(x) and x > 0):
+        raise ConfigurationError(f"{what} must be a positive number of seconds, got {value!r}")
+    return x
+
+
+def device_label(model: DeviceModel) -> str:
+    """The name a box knows the device by: its parameter file's ``name``."""
+    return str(model.params.get("name") or model.name)
+
+
+def resolve_device(device: str | Path | DeviceModel) -> DeviceModel:
+    """A device name, a TOML parameter file or a built ``DeviceModel``."""
+    if isinstance(device, DeviceModel):
+        return device
+    if isinstance(device, (str, Path)):
+        return load_device(device)
+    raise ConfigurationError(
+        f"device must be a name, a .toml path or a DeviceModel, got {type(device).__name__}"
+    )
+
+
+class HapticDevice:
+    """One box and its device; see the module docstring. Built by ``host.connect``."""
+
+    def __init__(
+        self,
+        das: str,
+        *,
+        device: str | Path | DeviceModel = DEFAULT_DEVICE,
+        transport: str = "udp",
+        driver: str | Driver = "asyncio",
+        rx_bytes: int = SAMPLE_BASE_SIZE,
+        tx_bytes: int = CONTROL_BASE_SIZE,
+        raw: bool = False,
+        mgmt_port: int | None = None,
+        torque_limit_nm: float | None = None,
+        connect_timeout_s: float = 1.0,
+        resend_timeout_s: float = DEFAULT_RESEND_TIMEOUT_S,
+        max_consecutive_losses: int = DEFAULT_MAX_CONSECUTIVE_LOSSES,
+        check_device: bool = True,
+    ) -> None:
+        self.host, self.port = parse_das(das)
+        self.mgmt_port = self.port + 1 if mgmt_port is None else check_port(mgmt_port, "mgmt_port")
+        if transport not in ("udp", "tcp"):
+            raise ConfigurationError(f"transport must be udp or tcp, got {transport!r}")
+        self.transport = transport
+        self.driver_name = driver
+        try:
+            self.rx = sample_layout(rx_bytes)
+            self.tx = control_layout(tx_bytes)
+        except HapticError as exc:
+            raise ConfigurationError(str(exc)) from None
+        self.raw = bool(raw)
+        self.connect_timeout_s = _positive_seconds(connect_timeout_s, "connect_timeout_s")
+        self.resend_timeout_s = _positive_seconds(resend_timeout_s, "resend_timeout_s")
+        if not (isinstance(max_consecutive_losses, int) and max_consecutive_losses > 0):
+            raise ConfigurationError("max_consecutive_losses must be a positive whole number")
+        self.max_consecutive_losses = max_consecutive_losses
+        self.check_device = check_device
+        self.model = resolve_device(device)
+        self.torque_limits = self._torque_limits(torque_limit_nm)
+        #: per motor (N*m, motor side): the device's, or ``torque_limit_nm`` for every motor
+        self.motor_torque_limits = tuple(
+            float(torque_limit_nm) if torque_limit_nm is not None else a.torque_limit_nm
+            for a in self.model.actuators
+        )
+        self.joint_units = tuple(
+            "N" if e.metres_per_turn is not None else "N*m" for e in self.model.encoders
+        )
+        if isinstance(driver, str):
+            self._driver: Driver = make_driver(driver, transport, self.host, self.port)
+        elif isinstance(driver, Driver):  # a built driver: it must speak the transport
+            if driver.kind != transport:
+                raise ConfigurationError(
+                    f"the driver given speaks {driver.kind}, but transport is {transport!r}"
+                )
+            self._driver = driver
+            self.driver_name = type(driver).__name__
+        else:
+            raise ConfigurationError(
+                f"driver must be a name or a Driver, got {type(driver).__name__}"
+            )
+        self.box: ManagementClient | None = None
+        self.hello: HelloReply | None = None
+        #: faults seen since the device was opened, each ``{"source", "code", "cause"}``
+        self.faults: list[dict[str, Any]] = []
+        self._core: LockStepCore | None = None
+        self._opened = False
+        self._closed = False
+        self._running = False
+        self._stepping = False
+        #: when this host last commanded the box (perf_counter s): a watchdog trip after it
+        #: is the box doing its job while idle, not a fault of the run
+        self._last_command_s: float | None = None
+        self._last_exchange_s = 0.0
+        self._t0: float | None = None
+        self._stop: asyncio.Event | None = None
+        self._run: _Run | None = None
+
+    # ---- opening and closing ----------------------------------------------------------------
+
+    @property
+    def address(self) -> str:
+        return f"{self.host}:{self.port}"
+
+    @property
+    def device_name(self) -> str:
+        return device_label(self.model)
+
+    def _torque_limits(self, torque_limit_nm: float | None) -> tuple[float, ...] | None:
+        """Joint-side limits for a per-motor limit in N*m (None: the device's own)."""
+        if torque_limit_nm is None:
+            return None
+        try:
+            x = float(torque_limit_nm)
+        except (TypeError, ValueError):
+            x = math.nan
+        if not (math.isfinite(x) and x > 0):
+            raise ConfigurationError(
+                f"torque_limit_nm must be a positive number of N*m, got {torque_limit_nm!r}"
+            )
+        model = self.model
+        return tuple(
+            lim * x / act.torque_limit_nm
+            for lim, act in zip(model.motor_torque_limits_as_joint(), model.actuators, strict=True)
+        )
+
+    async def __aenter__(self) -> HapticDevice:
+        await self.open()
+        return self
+
+    async def __aexit__(self, *exc_info) -> None:
+        await self.close()
+
+    def __await__(self):
+        """``dev = await host.connect(...)`` opens the device (close it with ``close()``)."""
+        return self._open_and_return().__await__()
+
+    async def _open_and_return(self) -> HapticDevice:
+        await self.open()
+        return self
+
+    async def open(self) -> None:
+        """Connect, greet, check the device, claim, configure, clear a latched fault."""
+        if self._opened:
+            return
+        timeout = self.connect_timeout_s
+        try:
+            await self._driver.connect(timeout)
+            self._core = LockStepCore(
+                Controller(self.model, None, torque_limits=self.torque_limits),
+                self.rx,
+                self.tx,
+                resend_timeout_s=self.resend_timeout_s,
+                max_consecutive_losses=self.max_consecutive_losses,
+                peer=f"the box at {self.address}",
+                clock=time.perf_counter,
+                resend=self.transport == "udp",
+            )
+            if not self.raw:
+                self.box = await ManagementClient.connect(
+                    self.host, self.mgmt_port, timeout_s=timeout, hint=RAW_HINT
+                )
+                self.hello = await self.box.hello("host")
+                self._check_device(self.hello)
+                await self.box.claim(data_port=self._driver.local_port)
+                await self.box.configure(
+                    rx_bytes=self.rx.size, tx_bytes=self.tx.size, mode=MODE_LOCKSTEP
+                )
+                await self._clear_latched_fault("before the run")
+        except BaseException:
+            await self._teardown(send_zeros=False)
+            raise
+        self._opened = True
+
+    def _check_device(self, hello: HelloReply) -> None:
+        box_device = getattr(hello, "device", None)
+        if not self.check_device or box_device is None:
+            return
+        if box_device != self.device_name:
+            raise DeviceMismatchError(
+                f"the box at {self.address} drives device {box_device!r} but the host was "
+                f"given {self.device_name!r}: give the host the box's device (--device "
+                f"{box_device}), or start the box with this one"
+            )
+
+    async def close(self) -> None:
+        """Zero commands and release the box; idempotent, never raises."""
+        if self._closed:
+            return
+        self._closed = True
+        if self._stop is not None:
+            self._stop.set()
+        await self._teardown(send_zeros=True)
+
+    async def _teardown(self, *, send_zeros: bool) -> None:
+        driver, box, core = self._driver, self.box, self._core
+        if send_zeros and core is not None:
+            driver.send_final(core.stop_commands(time.perf_counter()))
+            await asyncio.sleep(0.005)
+        if box is not None:
+            with contextlib.suppress(HapticError, OSError):
+                if send_zeros:
+                    # a watchdog that tripped while the box idled after our last command is
+                    # ours to clear: leave the box as it was found (other faults stay latched)
+                    status = await box.status()
+                    if self._idle_watchdog(status):
+                        await box.clear_fault()
+                await box.release()
+            await box.close()
+            self.box = None
+        with contextlib.suppress(OSError):
+            await driver.close()
+
+    # ---- the box's state ----------------------------------------------------------------------
+
+    async def status(self) -> Status:
+        """The box's status (fault, currents, counters) over the management channel."""
+        return await self._require_box("status").status()
+
+    async def clear_fault(self) -> None:
+        """Leave a latched fault without a torque step: zero commands first, then clear."""
+        await self._clear_latched_fault("cleared on request")
+
+    def _require_box(self, what: str) -> ManagementClient:
+        if self.box is None:
+            raise ConfigurationError(
+                f"{what} needs the box's management channel (not available in raw mode or "
+                "before the device is opened)"
+            )
+        return self.box
+
+    async def _clear_latched_fault(self, when: str) -> None:
+        box = self.box
+        if box is None:
+            return
+        status = await box.status()
+        if status.fault is None:
+            return
+        if not self._idle_watchdog(status):  # an idle box's watchdog is not a fault to report
+            self.faults.append(_box_fault(status.fault, when))
+        try:
+            await box.clear_fault()
+        except RemoteError as exc:
+            if exc.code != ErrorCode.CANNOT_CLEAR:
+                raise
+            self._driver.send_final(self._core.stop_commands(time.perf_counter(), count=1))
+            await asyncio.sleep(0.01)
+            await box.clear_fault()
+
+    def _idle_watchdog(self, status: Status) -> bool:
+        """The box's latched fault is a watchdog trip that came after this host's last
+        command: the box idling, not a failure (box and host clocks are compared by the time
+        elapsed since each event, so they need not agree)."""
+        fault, last = status.fault, self._last_command_s
+        if fault is None or last is None or fault.code != FaultCode.WATCHDOG:
+            return False
+        return status.uptime_s - fault.at_s < time.perf_counter() - last
+
+    def _check_open(self, what: str) -> LockStepCore:
+        if not self._opened or self._closed or self._core is None:
+            raise ConfigurationError(
+                f"{what}() needs an open device: use 'async with host.connect(...) as dev'"
+            )
+        if self._running:
+            raise ConfigurationError(f"{what}() while run() is in progress")
+        return self._core
+
+    # ---- the loop the framework owns ------------------------------------------------------------
+
+    async def run(
+        self,
+        scene: Any = "wall",
+        *,
+        duration_s: float | None = None,
+        record: str | Path | None = None,
+        overwrite: bool = False,
+        stability: str = "refuse",
+        handle_signals: bool = True,
+    ) -> RunResult:
+        """Run the haptic loop over ``scene`` until ``duration_s`` is over, ``stop()`` is
+        called, or (with ``handle_signals``) Ctrl-C / SIGTERM. ``scene``: a ``Scene``, an
+        ``Effect``, a list of effects, a scene name or TOML path, or a callable
+        ``force(x, v, dt)``. The stability guard runs the loop with zero force for its first
+        cycles, judges the scene at the measured rate, and then renders it (``stability``
+        "warn": render anyway and warn). ``record``: a ``.csv`` or ``.npz`` file written at
+        the end (an existing file only with ``overwrite``). Failures of the box or the link
+        come back as the result's ``outcome`` and ``error``; a bug in a scene re-raises after
+        the box has been sent zeros."""
+        core = self._check_open("run")
+        if duration_s is not None:
+            duration_s = _positive_seconds(duration_s, "duration_s")
+        if stability not in ("refuse", "warn"):
+            raise ConfigurationError(f"stability must be refuse or warn, got {stability!r}")
+        dim = getattr(self.model, "position_dim", None) or self.model.task_dim
+        built_scene = as_scene(scene, dim)
+        recorder = None
+        if record is not None:
+            from host.recorder import Recorder
+
+            recorder = Recorder(
+                Path(record),
+                metadata={
+                    "device": self.device_name,
+                    "scene": built_scene.name,
+                    "transport": self.transport,
+                    "rx_bytes": self.rx.size,
+                    "tx_bytes": self.tx.size,
+                    "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+                },
+                overwrite=overwrite,
+            )
+        self._running = True
+        self._stepping = False
+        try:
+            return await _Run(self, core, built_scene, recorder, stability).go(
+                duration_s, handle_signals
+            )
+        finally:
+            self._running = False
+            self._stop = None
+
+    def stop(self) -> None:
+        """End a run in progress (from a callback, another task or another thread's
+        ``loop.call_soon_threadsafe``); it returns with outcome ``stopped``."""
+        if self._stop is not None:
+            self._stop.set()
+
+    def snapshot(self) -> LoopSnapshot:
+        """The loop as the dashboard shows it (the run in progress, else the last one); safe
+        to call from another thread."""
+        run = self._run
+        if run is None:
+            return LoopSnapshot(transport=self.transport, device=self.device_name)
+        return run.snapshot()
+
+    # ---- the loop the user owns ------------------------------------------------------------------
+
+    async def step(
+        self,
+        force: Any = None,
+        *,
+        torques: Any = None,
+    ) -> DeviceState:
+        """Send the command for a Cartesian ``force`` (N) at the tip, or for joint ``torques``
+        (N*m, or N for a prismatic joint), through the same torque limit and direction-keeping
+        saturation as ``run``; return the state at the reply. Neither: zero force."""
+        core = self._check_open("step")
+        if force is not None and torques is not None:
+            raise ConfigurationError("step() takes a force or joint torques, not both")
+        driver = self._driver
+        timeout = self.connect_timeout_s
+        now = time.perf_counter()
+        if not self._stepping or now - self._last_exchange_s > STEP_PAUSE_CHECK_S:
+            if not self._stepping:
+                core.new_run(Controller(self.model, None, torque_limits=self.torque_limits))
+            await self._clear_latched_fault("before stepping")
+            await driver.exchange(
+                core, core.start(time.perf_counter()), first_reply_timeout_s=timeout
+            )
+            if self._t0 is None:
+                self._t0 = core.controller.t
+            self._stepping = True
+        controller = core.controller
+        if torques is not None:
+            volts = controller.command_torques(tuple(float(x) for x in torques))
+        else:
+            zero = (0.0,) * controller.position_dim
+            volts = controller.command_force(
+                zero if force is None else tuple(float(x) for x in force)
+            )
+        await driver.exchange(
+            core, core.command(volts, time.perf_counter()), first_reply_timeout_s=timeout
+        )
+        self._last_exchange_s = self._last_command_s = time.perf_counter()
+        return self._state(core)
+
+    async def read(self) -> DeviceState:
+        """The latest state, commanding nothing new (a zero-force step)."""
+        return await self.step()
+
+    def _state(self, core: LockStepCore) -> DeviceState:
+        c = core.controller
+        box_fault = None
+        if core.rx.has("status"):
+            box_fault = bool(core.last_status & SampleStatus.FAULT)
+        return DeviceState(
+            t=c.t - (self._t0 if self._t0 is not None else c.t),
+            counts=c.counts,
+            q=tuple(c.q),
+            tip=tuple(c.tip),
+            velocity=tuple(c.velocity),
+            force=tuple(c.force),
+            torques=tuple(c.torques),
+            clamped=c.clamped,
+            rtt_us=c.rtt_us,
+            box_fault=box_fault,
+            fault=c.last_fault,
+        )
+
+
+class _Run:
+    """One ``HapticDevice.run``: controller, recorder, stability guard, signals, result."""
+
+    def __init__(self, dev: HapticDevice, core: LockStepCore, scene, recorder, stability: str):
+        self.dev = dev
+        self.core = core
+        self.scene = scene
+        self.recorder = recorder
+        self.stability = stability
+        self.controller = Controller(
+            dev.model,
+            scene,
+            torque_limits=dev.torque_limits,
+            record=recorder.append if recorder is not None else None,
+            armed=False,
+        )
+        self.faults: list[dict[str, Any]] = []
+        self.warnings: list[str] = []
+        self.refusal: str | None = None
+        self.started_s: float | None = None
+        self.duration_s: float | None = None
+
+    async def go(self, duration_s: float | None, handle_signals: bool) -> RunResult:
+        dev, core = self.dev, self.core
+        self.duration_s = duration_s
+        loop = asyncio.get_running_loop()
+        stop = dev._stop = asyncio.Event()
+        dev._run = self
+        signals: list[int] = []
+        if handle_signals:
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                    loop.add_signal_handler(sig, stop.set)
+                    signals.append(sig)
+        error: HapticError | None = None
+        interrupted = False
+        gc_quiet = contextlib.ExitStack()
+        before = len(dev.faults)
+        try:
+            # the collector's start-up pass first: once a latched fault is cleared, the
+            # box's watchdog gives 20 ms until the first command
+            gc_quiet.enter_context(quiet_gc())
+            await dev._clear_latched_fault("before the run")
+            self.faults.extend(dev.faults[before:])
+            core.new_run(self.controller)
+            self.started_s = time.perf_counter()
+            guard = asyncio.create_task(self._stability_guard(stop))
+            try:
+                await dev._driver.run(
+                    core,
+                    duration_s=duration_s,
+                    stop=stop,
+                    first_reply_timeout_s=dev.connect_timeout_s,
+                )
+            finally:
+                guard.cancel()
+                await asyncio.gather(guard, return_exceptions=True)
+            interrupted = stop.is_set()
+        except HapticError as exc:
+            error = exc
+        finally:
+            # zeros first: the box's watchdog gives 20 ms after the last command
+            dev._driver.send_final(core.stop_commands(time.perf_counter()))
+            dev._last_command_s = time.perf_counter()
+            gc_quiet.close()
+            for sig in signals:
+                loop.remove_signal_handler(sig)
+            # the box's state at the end, before anything slow (the recording) can let its
+            # watchdog trip: a fault latched now happened during the run
+            end_fault = await self._end_fault()
+            if self.recorder is not None:
+                self.recorder.close()
+        return await self._result(error, interrupted, end_fault)
+
+    async def _end_fault(self):
+        box = self.dev.box
+        if box is None:
+            return None
+        try:
+            status = await box.status()
+        except (HapticError, OSError):
+            return None
+        return None if self.dev._idle_watchdog(status) else status.fault
+
+    async def _stability_guard(self, stop: asyncio.Event) -> None:
+        from host.rendering.stability import check_stability
+
+        core = self.core
+        while core.stats.cycles < STABILITY_CHECK_AFTER_CYCLES:
+            await asyncio.sleep(0.01)
+        rate = core.stats.rate_hz
+        findings = check_stability(self.scene, rate)
+        self.warnings.extend(findings.notes)  # effects the guard could not judge
+        if findings:
+            text = "; ".join(str(f) for f in findings)
+            if self.stability == "refuse":
+                self.refusal = f"scene refused at the measured rate of {rate:.0f} Hz: {text}"
+                stop.set()
+                return
+            self.warnings.append(f"at the measured rate of {rate:.0f} Hz: {text}")
+        self.controller.armed = True
+
+    async def _result(self, error: HapticError | None, interrupted: bool, end_fault) -> RunResult:
+        core, ctl, dev = self.core, self.controller, self.dev
+        stats = core.stats
+        outcome = Outcome.STOPPED if interrupted else Outcome.COMPLETED
+        message: str | None = None
+        if self.refusal is not None:
+            outcome, message = Outcome.REFUSED, self.refusal
+            self.warnings.append(self.refusal)
+        elif error is not None:
+            message = str(error)
+            if isinstance(error, LinkLostError):
+                outcome = Outcome.LINK_LOST
+            elif not core.got_first_sample and isinstance(error, HapticTimeoutError):
+                outcome = Outcome.NO_SAMPLES
+            else:
+                outcome = Outcome.FAILED
+        if stats.cycles == 0 and outcome in (
+            Outcome.COMPLETED,
+            Outcome.STOPPED,
+            Outcome.NO_SAMPLES,
+        ):
+            outcome = Outcome.NO_SAMPLES
+            message = await self._no_sample_reason()
+        if error is not None:
+            kind = "link_lost" if outcome is Outcome.LINK_LOST else "error"
+            self.faults.append({"source": "host", "code": kind, "cause": str(error)})
+        if ctl.faulted_cycles:
+            self.faults.append(
+                {
+                    "source": "host",
+                    "code": "zero_command",
+                    "cause": f"{ctl.faulted_cycles} cycles commanded zero: {ctl.last_fault}",
+                }
+            )
+        if end_fault is not None:
+            self.faults.append(_box_fault(end_fault, "latched at the end of the run"))
+        if dev.box is None and core.box_fault_seen:
+            self.faults.append(
+                {"source": "box", "code": "FAULT", "cause": "the box reported a latched fault"}
+            )
+        dev.faults.extend(f for f in self.faults if f not in dev.faults)
+        return RunResult(
+            transport=dev.transport,
+            rx_bytes=dev.rx.size,
+            tx_bytes=dev.tx.size,
+            cycles=stats.cycles,
+            rate_hz=stats.rate_hz,
+            rtt_us=stats.rtt().as_dict(),
+            period_us=stats.period().as_dict(),
+            lost=stats.lost,
+            late=stats.late,
+            duplicates=stats.duplicates,
+            reordered=stats.reordered,
+            resends=stats.resends,
+            max_force_n=ctl.max_force_n,
+            max_torque_nm=list(ctl.max_torques),
+            faults=self.faults,
+            warnings=self.warnings,
+            elapsed_s=stats.elapsed_s,
+            error=message,
+            outcome=outcome,
+        )
+
+    async def _no_sample_reason(self) -> str:
+        dev, core = self.dev, self.core
+        why = []
+        if core.malformed:
+            why.append(
+                f"{core.malformed} replies were not {dev.rx.size} bytes long: the box sends "
+                "other packet sizes (give the box's sizes with --rx-bytes/--tx-bytes)"
+            )
+        if dev.box is not None:
+            with contextlib.suppress(HapticError, OSError):
+                counters = (await dev.box.status()).counters
+                if counters.get("foreign"):
+                    why.append(
+                        f"the box dropped {counters['foreign']} commands as foreign: another "
+                        "host owns it"
+                    )
+                if counters.get("malformed"):
+                    why.append(
+                        f"the box dropped {counters['malformed']} commands of the wrong size: "
+                        "it expects other packet sizes"
+                    )
+        if not why:
+            why.append(
+                "no reply to any command (is the box running, and is this its data port? a "
+                "raw box may be owned by another host or expect other packet sizes)"
+            )
+        return f"no sample received from the box at {dev.address}: " + "; ".join(why)
+
+    def snapshot(self) -> LoopSnapshot:
+        core, ctl, stats, dev = self.core, self.controller, self.core.stats, self.dev
+        fault = self.refusal or ctl.last_fault
+        if fault is None and core.box_fault_seen and core.last_status & SampleStatus.FAULT:
+            fault = "box fault latched (outputs zero)"
+        return LoopSnapshot(
+            elapsed_s=(time.perf_counter() - self.started_s) if self.started_s else 0.0,
+            duration_s=self.duration_s,
+            cycles=stats.cycles,
+            rate_hz=stats.live_rate_hz(),
+            rtt_us=stats.rtt(live=True),
+            period_us=stats.period(live=True),
+            lost=stats.lost,
+            late=stats.late,
+            duplicates=stats.duplicates,
+            reordered=stats.reordered,
+            resends=stats.resends,
+            tip=tuple(ctl.tip),
+            force=tuple(ctl.force),
+            torques=tuple(ctl.torques),
+            torque_limits=tuple(ctl.torque_limits),
+            joint_units=dev.joint_units,
+            motor_torque_limits=dev.motor_torque_limits,
+            clamped=ctl.clamped,
+            fault=fault,
+            transport=dev.transport,
+            device=dev.device_name,
+            scene=self.scene.name,
+        )
+
+
+def _box_fault(fault, when: str) -> dict[str, Any]:
+    return {
+        "source": "box",
+        "code": FaultCode(fault.code).name,
+        "cause": f"{fault.cause} ({when})",
+    }
+
+
+def connect(
+    das: str,
+    *,
+    device: str | Path | DeviceModel = DEFAULT_DEVICE,
+    transport: str = "udp",
+    driver: str | Driver = "asyncio",
+    rx_bytes: int = SAMPLE_BASE_SIZE,
+    tx_bytes: int = CONTROL_BASE_SIZE,
+    raw: bool = False,
+    mgmt_port: int | None = None,
+    torque_limit_nm: float | None = None,
+    connect_timeout_s: float = 1.0,
+    **options: Any,
+) -> HapticDevice:
+    """A ``HapticDevice`` for the box at ``das`` ("HOST:PORT", its data port), opened by
+    ``async with`` (or ``await``). ``device``: a name, a TOML path or a ``DeviceModel``;
+    ``transport`` "udp" or "tcp"; ``driver`` "asyncio" or "busy-poll", a registered
+    name, or a built ``Driver`` for this box; ``rx_bytes``/``tx_bytes`` the packet sizes;
+    ``raw`` for a box without a management channel; ``mgmt_port`` default the data port +
+    1; ``torque_limit_nm`` per motor (default the device's); ``connect_timeout_s`` for
+    every answer while opening.
+    Further options: ``resend_timeout_s``, ``max_consecutive_losses``, ``check_device``."""
+    return HapticDevice(
+        das,
+        device=device,
+        transport=transport,
+        driver=driver,
+        rx_bytes=rx_bytes,
+        tx_bytes=tx_bytes,
+        raw=raw,
+        mgmt_port=mgmt_port,
+        torque_limit_nm=torque_limit_nm,
+        connect_timeout_s=connect_timeout_s,
+        **options,
+    )
