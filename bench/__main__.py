@@ -13,7 +13,7 @@ import importlib
 import sys
 from typing import NoReturn
 
-from protocol.errors import ConfigurationError, HapticError
+from runtime.exits import exit_status
 
 #: subcommand -> (module, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
@@ -52,17 +52,7 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 def main(argv: list[str] | None = None) -> int:
     parser, modules = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return modules[args.benchmark].run(args) or 0
-    except ConfigurationError as exc:  # the request cannot be carried out as given
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except HapticError as exc:  # the box or the link failed
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return exit_status(lambda: modules[args.benchmark].run(args))
 
 
 if __name__ == "__main__":

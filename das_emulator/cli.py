@@ -20,15 +20,14 @@ import gc
 import json
 import math
 import signal
-import sys
 
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S, BoxFirmware, FirmwareConfig
 from das_emulator.profiles import PROFILES
 from das_emulator.servers import MAX_PORT, BoxEmulator, clock
 from devices import DEFAULT_DEVICE, available_devices
-from protocol.errors import ConfigurationError, HapticError
 from protocol.management import MAX_WATCHDOG_TIMEOUT_S, MIN_WATCHDOG_TIMEOUT_S
 from runtime.aio import loop_name, run
+from runtime.exits import exit_status
 from runtime.options import add_packet_size_arguments
 
 #: the watchdog timeouts the box accepts, in ms (the same bounds as a configure request)
@@ -183,16 +182,11 @@ def main(argv: list[str] | None = None) -> int:
     """Exit 0 after a clean stop, 2 for a ``ConfigurationError``, 1 for any other
     ``HapticError``; anything else is a bug and keeps its traceback."""
     args = parse_args(argv)
-    try:
+
+    def serve_until_stopped() -> int:
         summary = run(serve(args), use_uvloop=not args.no_uvloop)
-    except ConfigurationError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except HapticError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        return 130
-    if not args.quiet:
-        print("das-emulator stopped: " + json.dumps(summary), flush=True)
-    return 0
+        if not args.quiet:
+            print("das-emulator stopped: " + json.dumps(summary), flush=True)
+        return 0
+
+    return exit_status(serve_until_stopped)

@@ -88,12 +88,37 @@ class BusyPollLink:
         first_reply_timeout_s: float,
     ) -> None:
         """The loop itself (blocking; returns at the end, raises on a link failure)."""
-        sock = self.sock
-        recv, send = sock.recv, sock.send
-        frames = FrameReassembler(core.rx.size) if self.kind == "tcp" else None
         start = clock()
         end = start + duration_s if duration_s is not None else float("inf")
-        send(core.start(start))
+        self._spin(core, core.start(start), start, first_reply_timeout_s, end=end, stop=stop)
+
+    async def exchange(
+        self, core: LockStepCore, command: bytes, *, first_reply_timeout_s: float = 1.0
+    ) -> None:
+        """Send ``command`` and spin until the core has taken its reply. It spins in the
+        calling thread: a loop the user owns with this driver holds its core while it waits,
+        which is what busy polling is for."""
+        self._spin(core, command, clock(), first_reply_timeout_s, until_reply=True)
+
+    def _spin(
+        self,
+        core: LockStepCore,
+        first: bytes,
+        start: float,
+        first_reply_timeout_s: float,
+        *,
+        end: float = float("inf"),
+        stop: threading.Event | None = None,
+        until_reply: bool = False,
+    ) -> None:
+        """Send ``first``, then spin: until ``end`` or ``stop`` (a run), or until the core has
+        taken the reply (``until_reply``, one exchange of a loop the user owns)."""
+        sock = self.sock
+        recv, send = sock.recv, sock.send
+        if self.kind == "tcp" and self._frames is None:
+            self._frames = FrameReassembler(core.rx.size)
+        frames = self._frames if self.kind == "tcp" else None
+        send(first)
         polls = 0
         while True:
             try:
@@ -112,7 +137,7 @@ class BusyPollLink:
                 if polls & 0xFF:
                     continue  # look at the clock every 256 empty polls only
                 now = clock()
-                if now >= end or stop.is_set():
+                if now >= end or (stop is not None and stop.is_set()):
                     return
                 if now >= core.deadline:
                     if core.got_first_sample:
@@ -123,7 +148,7 @@ class BusyPollLink:
                             f"no reply within {first_reply_timeout_s:g} s"
                         )
                     else:
-                        out = core.start(now)
+                        out = core.start(now)  # the first command is the all-zero start
                     if out is not None:
                         send(out)
                 continue
@@ -139,62 +164,8 @@ class BusyPollLink:
                     out = core.on_sample(frame, now)
                     if out is not None:
                         send(out)
-            if now >= end:
+            if (until_reply and not core.outstanding) or now >= end:
                 return
-
-    async def exchange(
-        self, core: LockStepCore, command: bytes, *, first_reply_timeout_s: float = 1.0
-    ) -> None:
-        """Send ``command`` and spin until the core has taken its reply. It spins in the
-        calling thread: a loop the user owns with this driver holds its core while it waits,
-        which is what busy polling is for."""
-        self.spin_exchange(core, command, first_reply_timeout_s)
-
-    def spin_exchange(self, core: LockStepCore, command: bytes, first_reply_timeout_s: float):
-        sock = self.sock
-        recv, send = sock.recv, sock.send
-        if self.kind == "tcp" and self._frames is None:
-            self._frames = FrameReassembler(core.rx.size)
-        frames = self._frames if self.kind == "tcp" else None
-        start = clock()
-        send(command)
-        while core.outstanding:
-            try:
-                data = recv(65536)
-            except BlockingIOError:
-                now = clock()
-                if now >= core.deadline:
-                    if core.got_first_sample:
-                        out = core.on_timeout(now)  # may raise LinkLostError
-                    elif now - start > first_reply_timeout_s:
-                        raise HapticTimeoutError(
-                            f"cannot reach the box at {self.address} over {self.kind}: "
-                            f"no reply within {first_reply_timeout_s:g} s"
-                        ) from None
-                    else:
-                        out = core.start(now)  # the first exchange is the all-zero start
-                    if out is not None:
-                        send(out)
-                continue
-            except OSError as exc:
-                if core.got_first_sample:
-                    raise LinkLostError(f"link lost: {exc.strerror or exc}") from None
-                raise HapticError(
-                    f"cannot reach the box at {self.address} over {self.kind}: "
-                    f"{exc.strerror or exc}"
-                ) from None
-            if not data:
-                raise LinkLostError("link lost: the box closed the connection")
-            now = clock()
-            if frames is None:
-                out = core.on_sample(data, now)
-                if out is not None:
-                    send(out)
-            else:
-                for frame in frames.feed(data):
-                    out = core.on_sample(frame, now)
-                    if out is not None:
-                        send(out)
 
     def send_final(self, commands: list[bytes]) -> None:
         if self.sock is None:

@@ -10,9 +10,9 @@ from __future__ import annotations
 
 import argparse
 import importlib
-import sys
 
-from protocol.errors import ConfigurationError, HapticError
+from protocol.errors import ConfigurationError
+from runtime.exits import exit_status
 
 #: command -> module implementing it
 COMMANDS: dict[str, str] = {
@@ -50,14 +50,4 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
 def main(argv: list[str] | None = None) -> int:
     parser, modules = build_parser()
     args = parser.parse_args(argv)
-    try:
-        return modules[args.command].run(args) or 0
-    except ConfigurationError as exc:  # the request cannot be carried out as given
-        print(f"error: {exc}", file=sys.stderr)
-        return 2
-    except HapticError as exc:  # the box or the link failed
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
-    except KeyboardInterrupt:
-        print("interrupted", file=sys.stderr)
-        return 130
+    return exit_status(lambda: modules[args.command].run(args))

@@ -72,7 +72,7 @@ class LinkStats:
 
     @property
     def rate_hz(self) -> float:
-        """Closed-loop cycles per second (the seed's "sampling rate", section 4.1)."""
+        """Closed-loop cycles per second (the SPBS paper's "sampling rate", section 4.1)."""
         n = len(self._periods)
         if n == 0 or self.elapsed_s <= 0:
             return 0.0

@@ -49,7 +49,7 @@ SAMPLE_SIZES: tuple[int, ...] = tuple(range(SAMPLE_BASE_SIZE, MAX_PACKET_SIZE + 
 #: every size a control packet may have (even, 16..64 bytes)
 CONTROL_SIZES: tuple[int, ...] = tuple(range(CONTROL_BASE_SIZE, MAX_PACKET_SIZE + 1, 2))
 
-#: the seed's base packets, declared once
+#: the SPBS paper's base packets, declared once
 SAMPLE_BASE = struct.Struct(">4h")  # four signed 16-bit quadrature counts, channels 0..3
 CONTROL_BASE = struct.Struct(">4f")  # four float32 amplifier input volts, channels 0..3
 

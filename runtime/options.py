@@ -11,7 +11,7 @@ from protocol.layouts import CONTROL_BASE_SIZE, CONTROL_SIZES, SAMPLE_BASE_SIZE,
 
 def add_packet_size_arguments(parser: argparse.ArgumentParser, *, rx_help: str, tx_help: str):
     """``--rx-bytes`` (the sample size) and ``--tx-bytes`` (the command size), defaulting to
-    the seed's base packets and limited to the sizes ``protocol.layouts`` defines."""
+    the SPBS paper's base packets and limited to the sizes ``protocol.layouts`` defines."""
     parser.add_argument(
         "--rx-bytes",
         type=int,

@@ -10,8 +10,8 @@ Chosen by name:
 - ``idle``: no hand on the handle (no force at all);
 - ``hold``: the hand holds the handle where it was at start;
 - ``wall-push`` (the default): the experiment of the SPBS paper section 4.3. From the start (home)
-  tip the target moves along one task axis (z for 3-D devices, the wall at z = 0.020 m of the
-  seed for the SPBS; the second axis, y, for planar devices, toward a wall 20 mm from home) to
+  tip the target moves along one task axis (z for 3-D devices, the SPBS paper's wall at z = 0.020 m
+  for the SPBS; the second axis, y, for planar devices, toward a wall 20 mm from home) to
   a few millimetres past the wall, so that the operator really pushes into a rendered wall,
   holds, comes back and rests, over and over. Each move is a raised cosine (zero velocity at
   both ends); the profile and the wall are ``[wall_push]`` of the parameter file;

@@ -1,4 +1,5 @@
-"""Seed 002's deformable block: condensed linear FEM with precomputed responses."""
+"""The planar-environment paper's deformable block: condensed linear FEM with precomputed
+responses."""
 
 from __future__ import annotations
 

@@ -1,5 +1,5 @@
-"""Seed 004's fields as effects: spring matrix (7), damping areas (8), facilitating areas (9),
-and their sum in a scene (10)."""
+"""The planar-robot report's fields as effects: spring matrix (7), damping areas (8),
+facilitating areas (9), and their sum in a scene (10)."""
 
 from __future__ import annotations
 

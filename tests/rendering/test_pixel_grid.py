@@ -1,4 +1,5 @@
-"""Seed 004's pixel-grid environment: six channels per pixel, forces of the channels add."""
+"""The planar-robot report's pixel-grid environment: six channels per pixel, forces of the
+channels add."""
 
 from __future__ import annotations
 

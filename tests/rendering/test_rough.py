@@ -1,4 +1,4 @@
-"""Seed 004's rough wall: random stiffness and thickness along the edge, seeded."""
+"""The planar-robot report's rough wall: random stiffness and thickness along the edge, seeded."""
 
 from __future__ import annotations
 
