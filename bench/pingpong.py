@@ -17,6 +17,7 @@ import time
 from dataclasses import dataclass
 
 from bench.timing import positive_int
+from protocol.errors import HapticError
 from protocol.framing import FrameReassembler
 
 
@@ -89,7 +90,7 @@ class EchoServer:
         line = self.proc.stdout.readline()
         if not line.startswith("listening "):
             self.close()
-            raise RuntimeError(f"echo server did not start: {line!r}")
+            raise HapticError(f"echo server did not start: {line!r}")
         self.port = int(line.split()[1])
 
     def close(self) -> None:

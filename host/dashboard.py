@@ -29,6 +29,7 @@ from rich.style import Style
 from rich.text import Text
 
 from host.telemetry import LoopSnapshot, Percentiles
+from protocol.errors import ConfigurationError
 
 if TYPE_CHECKING:
     from types import TracebackType
@@ -377,7 +378,7 @@ class Dashboard:
         console: Console | None = None,
     ) -> None:
         if not refresh_hz > 0:
-            raise ValueError(f"refresh_hz must be positive, got {refresh_hz!r}")
+            raise ConfigurationError(f"refresh_hz must be positive, got {refresh_hz!r}")
         self._get_snapshot = get_snapshot
         self.refresh_hz = float(refresh_hz)
         self._console = console

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from host.rendering.effect import Effect
-from host.rendering.errors import ParamError
+from host.rendering.errors import ParamError, SceneError
 from host.rendering.params import (
     Vector,
     require_finite_vector,
@@ -59,7 +59,7 @@ def cst_stiffness(
     (x1, y1), (x2, y2), (x3, y3) = xy
     two_area = (x2 - x1) * (y3 - y1) - (x3 - x1) * (y2 - y1)
     if not two_area > 0.0:
-        raise ValueError("triangle must be counter-clockwise and non-degenerate")
+        raise SceneError("triangle must be counter-clockwise and non-degenerate")
     b = (y2 - y3, y3 - y1, y1 - y2)
     c = (x3 - x2, x1 - x3, x2 - x1)
     strain = (

@@ -329,11 +329,11 @@ def check_stability(
     SceneError with every finding's advice if there is any.
     """
     if not (math.isfinite(rate_hz) and rate_hz > 0.0):
-        raise ValueError(f"rate_hz must be a positive number, got {rate_hz!r}")
+        raise SceneError(f"rate_hz must be a positive number, got {rate_hz!r}")
     if not (math.isfinite(device_damping) and device_damping >= 0.0):
-        raise ValueError(f"device_damping must be finite and >= 0 N s/m, got {device_damping!r}")
+        raise SceneError(f"device_damping must be finite and >= 0 N s/m, got {device_damping!r}")
     if mode not in ("warn", "refuse"):
-        raise ValueError(f"mode must be 'warn' or 'refuse', got {mode!r}")
+        raise SceneError(f"mode must be 'warn' or 'refuse', got {mode!r}")
     period = 1.0 / rate_hz
     name = str(getattr(scene, "name", type(scene).__name__))
     effects = getattr(scene, "effects", None)

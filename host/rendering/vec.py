@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 
+from host.rendering.errors import SceneError
 from host.rendering.params import Vector
 
 
@@ -41,7 +42,7 @@ def saturate(force: Sequence[float], max_norm: float) -> tuple[float, ...]:
     direction is kept. A force with a NaN or infinite component becomes zero.
     ``max_norm`` may be inf (no limit); it must be > 0."""
     if not max_norm > 0.0:
-        raise ValueError(f"max_norm must be > 0 N, got {max_norm!r}")
+        raise SceneError(f"max_norm must be > 0 N, got {max_norm!r}")
     size = math.hypot(*force)
     if not size < math.inf:  # NaN or inf somewhere
         return (0.0,) * len(force)

@@ -83,7 +83,7 @@ class ManualClock:
 
     def advance(self, dt_s: float) -> float:
         if dt_s < 0:
-            raise ValueError("a manual clock does not go backwards")
+            raise ConfigurationError("a manual clock does not go backwards")
         self.now += dt_s
         return self.now
 
