@@ -1,14 +1,17 @@
 """Run an emulated NetBurner/FPGA data-acquisition box until stopped.
 
 Data on PORT over both UDP and TCP, management on MGMT-PORT (default PORT + 1), bound to
-127.0.0.1 unless --host says otherwise. Prints one line saying where it listens, then runs
+127.0.0.1 unless --host says otherwise. An address other than loopback needs --secret-file:
+a claim must then prove the secret (an HMAC of the box's nonce), and until such a claim no
+data packet is obeyed. Prints one line saying where it listens, then runs
 until SIGINT or SIGTERM, when it zeroes its outputs and prints a summary of its counters.
 A host that releases the box (or whose management connection drops) leaves it at its
 start-up settings: the packet sizes given here, lock-step mode, this watchdog timeout.
 
 Exit status: 0 after a clean stop; 2 for a request that cannot be carried out as given (a bad
-argument, an unknown device, a bad parameter or replay file, an address that is not this
-machine's); 1 when the box cannot run (its port is in use by another program).
+argument, an unknown device, a bad parameter, replay or secret file, an address that is not
+this machine's, a non-loopback address without --secret-file); 1 when the box cannot run (its
+port is in use by another program).
 """
 
 from __future__ import annotations
@@ -17,18 +20,32 @@ import argparse
 import asyncio
 import contextlib
 import gc
+import ipaddress
 import json
 import math
 import signal
+import socket
 
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S, BoxFirmware, FirmwareConfig
 from das_emulator.profiles import PROFILES
-from das_emulator.servers import MAX_PORT, BoxEmulator, clock
+from das_emulator.servers import (
+    DEFAULT_MAX_MGMT_CONNECTIONS,
+    DEFAULT_MGMT_IDLE_TIMEOUT_S,
+    MAX_PORT,
+    BoxEmulator,
+    bind_error,
+    clock,
+)
 from devices import DEFAULT_DEVICE, available_devices
-from protocol.management import MAX_WATCHDOG_TIMEOUT_S, MIN_WATCHDOG_TIMEOUT_S
+from protocol.errors import ConfigurationError
+from protocol.management import (
+    MAX_WATCHDOG_TIMEOUT_S,
+    MIN_WATCHDOG_TIMEOUT_S,
+)
 from runtime.aio import loop_name, run
 from runtime.exits import exit_status
 from runtime.options import add_packet_size_arguments
+from runtime.secrets import read_secret_file
 
 #: the watchdog timeouts the box accepts, in ms (the same bounds as a configure request)
 MIN_WATCHDOG_MS = MIN_WATCHDOG_TIMEOUT_S * 1e3
@@ -71,6 +88,57 @@ def watchdog_ms(text: str) -> float:
     return ms
 
 
+def positive_int(text: str) -> int:
+    """argparse type: a whole number >= 1."""
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if n < 1:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number >= 1")
+    return n
+
+
+def positive_seconds(text: str) -> float:
+    """argparse type: a positive, finite number of seconds."""
+    try:
+        s = float(text)
+    except ValueError:
+        s = math.nan
+    if not (math.isfinite(s) and s > 0):
+        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
+    return s
+
+
+def is_loopback(host: str) -> bool:
+    """``localhost``, or an address of 127.0.0.0/8 or ::1."""
+    if host.lower() == "localhost":
+        return True
+    try:
+        return ipaddress.ip_address(host.strip("[]")).is_loopback
+    except ValueError:
+        return False
+
+
+def startup_secret(args: argparse.Namespace) -> bytes | None:
+    """The box's secret (``--secret-file``), or None on loopback without one. Off loopback
+    it is required; an address that cannot be bound at all is reported as such first."""
+    if args.secret_file is not None:
+        return read_secret_file(args.secret_file)
+    if is_loopback(args.host):
+        return None
+    try:  # the address's own fault, if it has one, is the error to report
+        family, kind, proto, _, addr = socket.getaddrinfo(args.host, 0, type=socket.SOCK_DGRAM)[0]
+        with socket.socket(family, kind, proto) as probe:
+            probe.bind(addr)
+    except OSError as exc:
+        raise bind_error(exc, "data", "udp", args.host, args.port) from None
+    raise ConfigurationError(
+        f"--host {args.host} is not a loopback address: give --secret-file FILE, so that only "
+        "a host that knows the secret can claim the box (or bind 127.0.0.1)"
+    )
+
+
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(
         prog="python -m das_emulator",
@@ -78,7 +146,33 @@ def build_parser() -> argparse.ArgumentParser:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     p.add_argument(
-        "--host", default="127.0.0.1", help="address to bind (default 127.0.0.1: this machine only)"
+        "--host",
+        default="127.0.0.1",
+        help="address to bind (default 127.0.0.1: this machine only; any other address needs "
+        "--secret-file)",
+    )
+    p.add_argument(
+        "--secret-file",
+        default=None,
+        metavar="FILE",
+        help="shared secret: the file's bytes, surrounding whitespace stripped; it must not be "
+        "readable by other users (chmod 600). Claims must then carry the HMAC of the box's "
+        "nonce under it. Required with a --host other than loopback",
+    )
+    p.add_argument(
+        "--mgmt-max-connections",
+        type=positive_int,
+        default=DEFAULT_MAX_MGMT_CONNECTIONS,
+        metavar="N",
+        help="management connections open at once; more are refused (default %(default)s)",
+    )
+    p.add_argument(
+        "--mgmt-idle-timeout",
+        type=positive_seconds,
+        default=DEFAULT_MGMT_IDLE_TIMEOUT_S,
+        metavar="S",
+        help="close a management connection (not the owner's) after S seconds without a "
+        "complete request (default %(default)g)",
     )
     p.add_argument(
         "--port",
@@ -138,8 +232,14 @@ async def serve(args: argparse.Namespace) -> dict:
     config = FirmwareConfig(
         rx_bytes=args.rx_bytes, tx_bytes=args.tx_bytes, watchdog_timeout_s=args.watchdog_ms / 1e3
     )
-    firmware = BoxFirmware(board, config, profile=args.profile, start_time=clock())
-    box = BoxEmulator(firmware, busy_poll=args.busy_poll)
+    secret = getattr(args, "secret", None)
+    firmware = BoxFirmware(board, config, profile=args.profile, start_time=clock(), secret=secret)
+    box = BoxEmulator(
+        firmware,
+        busy_poll=args.busy_poll,
+        max_mgmt_connections=args.mgmt_max_connections,
+        mgmt_idle_timeout_s=args.mgmt_idle_timeout,
+    )
     ep = await box.start(args.host, args.port, args.mgmt_port)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
@@ -149,7 +249,8 @@ async def serve(args: argparse.Namespace) -> dict:
     print(
         f"das-emulator listening: data udp+tcp {ep.host}:{ep.data_port}, management tcp "
         f"{ep.host}:{ep.mgmt_port} (device {args.device}, operator {args.operator}, "
-        f"profile {args.profile}, watchdog {args.watchdog_ms:g} ms, {loop_name(loop)})",
+        f"profile {args.profile}, watchdog {args.watchdog_ms:g} ms, "
+        f"{'claims need the secret' if secret is not None else 'no secret'}, {loop_name(loop)})",
         flush=True,
     )
     gc.collect()
@@ -184,6 +285,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parse_args(argv)
 
     def serve_until_stopped() -> int:
+        args.secret = startup_secret(args)
         summary = run(serve(args), use_uvloop=not args.no_uvloop)
         if not args.quiet:
             print("das-emulator stopped: " + json.dumps(summary), flush=True)

@@ -4,7 +4,8 @@ section 3.2; the rules of docs/design.md, "Safety").
 Pure and sans-I/O, after aioquic: the adapters call
 
 - ``handle_command(data, sender, transport, now) -> Reply | None`` for every datagram or
-  TCP frame on the data port (``Reply`` says what to send to whom, and when);
+  TCP frame on the data port (``Reply`` says what to send to whom, and when), and, with
+  ``defer_plant``, ``after_reply(now)`` once the reply has left: the rest of the work;
 - ``poll(now)`` from a timer (watchdog, plant), ``stream_sample(now)`` in stream mode, and
   ``next_deadline(now)`` to know when to call them again;
 - ``handle_request(request, session, now) -> Response`` for every management message, and
@@ -18,7 +19,10 @@ Rules (docs/protocol.md, "Safety rules of the box"):
 
 - a command of the wrong size is dropped and counted ``malformed``; one from anyone but the
   owner is dropped and counted ``foreign``; neither changes anything;
-- the first sender becomes the owner of a box nobody has claimed (a raw box);
+- the first sender becomes the owner of a box nobody has claimed (a raw box), unless the box
+  has a secret: then a claim must carry the HMAC of the session's nonce under the secret
+  (NOT_AUTHORIZED otherwise, changing nothing) and, until such a claim, every data packet is
+  foreign;
 - a command with NaN or infinity zeroes the outputs and latches INVALID_COMMAND;
 - no valid command for ``watchdog_timeout_s`` after the loop started zeroes the outputs and
   latches WATCHDOG;
@@ -50,6 +54,7 @@ from protocol.layouts import (
 )
 from protocol.management import (
     COUNTER_NAMES,
+    MGMT_COUNTER_NAMES,
     MODE_LOCKSTEP,
     MODE_STREAM,
     PROTOCOL_VERSION,
@@ -72,6 +77,9 @@ from protocol.management import (
     Status,
     Stop,
     check_version,
+    mac_matches,
+    new_nonce,
+    normalise_secret,
 )
 from protocol.sequence import seq_diff
 
@@ -151,6 +159,8 @@ class Session:
 
     peer: str
     greeted: bool = False
+    #: the nonce of this session's last hello_reply (None on a box without a secret)
+    nonce: str | None = None
 
 
 @dataclass(slots=True)
@@ -164,6 +174,26 @@ class Counters:
 
     def as_dict(self) -> dict[str, int]:
         return {name: getattr(self, name) for name in COUNTER_NAMES}
+
+
+@dataclass(slots=True)
+class ManagementCounters:
+    """The management server's counters (``status_reply.management``): connections accepted,
+    open now, refused at the maximum count, closed idle, ended mid-frame; frames that were no
+    valid message or too large; claims refused for a missing or wrong MAC. The server counts
+    the connections, the firmware the claims."""
+
+    accepted: int = 0
+    open: int = 0
+    refused: int = 0
+    idle_closed: int = 0
+    truncated: int = 0
+    malformed: int = 0
+    too_large: int = 0
+    not_authorized: int = 0
+
+    def as_dict(self) -> dict[str, int]:
+        return {name: getattr(self, name) for name in MGMT_COUNTER_NAMES}
 
 
 @dataclass(slots=True)
@@ -183,7 +213,8 @@ class BoxFirmware:
     ``config`` is the start-up configuration: the box returns to it (and to its start-up
     current limits) whenever it is released or its owner is lost. ``device_name`` is what
     ``hello_reply`` reports as the device; by default the board's ``device_name`` (None for a
-    board that does not know it).
+    board that does not know it). ``secret`` (bytes or str, ``normalise_secret``): claims
+    must then carry the MAC of the session's nonce, and no data sender owns the box unclaimed.
     """
 
     def __init__(
@@ -195,22 +226,28 @@ class BoxFirmware:
         box_name: str = "das-emulator",
         device_name: str | None = None,
         start_time: float = 0.0,
+        secret: bytes | str | None = None,
     ) -> None:
         self.board = board
+        self.secret = None if secret is None else normalise_secret(secret)
+        self.mgmt_counters = ManagementCounters()
+        #: the stand-in claimant of a box with a secret that nobody has claimed: it announced
+        #: data port 0, which no sender has, so every data packet is foreign until a claim
+        self._locked = Session("nobody (the box needs an authorised claim)")
         self.box_name = box_name
         self.device_name = (
             device_name if device_name is not None else getattr(board, "device_name", None)
         )
         self.profile = get_profile(profile) if isinstance(profile, str) else profile
-        #: when True, a command does not advance the plant first: the adapter calls
-        #: ``poll`` right after sending the reply, so that the simulation of the mechanism
-        #: (not part of the real box's work) runs while the host computes
+        #: when True, a command is answered first: the adapter calls ``after_reply`` right
+        #: after sending the reply, which applies it and advances the simulation of the
+        #: mechanism (not part of the real box's work) while the host computes
         self.defer_plant = False
         self.counters = Counters()
         self.watchdog_trips = 0
         self.fault: Fault | None = None
         self._t0 = start_time
-        self._owner = _Owner()
+        self._owner = self._unowned()
         self._armed = False  # the watchdog runs once the loop has started
         self._last_valid_s = start_time
         self._last_received_zero = True
@@ -247,6 +284,19 @@ class BoxFirmware:
     def owner_peer(self) -> Hashable | None:
         return self._owner.peer
 
+    def owns(self, session: Session | None) -> bool:
+        """Whether ``session`` is the management session that owns the box."""
+        return session is not None and self._owner.session is session
+
+    def _is_locked(self) -> bool:
+        return self._owner.session is self._locked
+
+    def _unowned(self) -> _Owner:
+        """Nobody's: a raw box binds its first data sender, a box with a secret nobody."""
+        if self.secret is None:
+            return _Owner()
+        return _Owner(session=self._locked, data_port=0)
+
     # ---- faults -------------------------------------------------------------------------
 
     def _latch(self, code: FaultCode, cause: str, now: float) -> None:
@@ -259,11 +309,29 @@ class BoxFirmware:
         self.fault = None
 
     # ---- real-time path -----------------------------------------------------------------
+    # With ``defer_plant`` (the servers) the sample goes out first and whatever it does not
+    # need follows in ``after_reply``: the command reaches the DAC and the amplifiers, the
+    # plant catches up, the next sample's ADC reading is converted. The sample is the box as
+    # the command found it: counts and ADC at the plant's last advance (it does not move
+    # until ``after_reply``), status bits as of the commands applied so far, so that a
+    # command's own clamping shows from the next sample; a fault it latches shows at once.
+
+    #: with ``defer_plant``: the command received but not applied yet (volts, owner, time)
+    _pending: tuple | None = None
+    #: the board time ``after_reply`` prepared the next sample at (None: nothing prepared),
+    #: the decoders it latched there (a board that exposes them) and the ADC codes
+    _prepared_at: float | None = None
+    _latched = None
+    _adc: tuple[int, ...] | None = None
+    #: the board's four amplifiers, for the status bits (a board that exposes them)
+    _amps: tuple | None = None
 
     def handle_command(
         self, data: bytes, sender: Hashable, transport: str, now: float
     ) -> Reply | None:
         """One datagram or frame from the data port. Returns the sample to send, if any."""
+        if self._pending is not None:  # an adapter that has not called after_reply yet
+            self._apply_pending()
         counters = self.counters
         if len(data) != self._tx.size:
             counters.malformed += 1
@@ -309,7 +377,6 @@ class BoxFirmware:
         volts = values[0:4]
         v0, v1, v2, v3 = volts
         finite = math.isfinite(v0 + v1 + v2 + v3)  # one test for NaN and +/-inf
-        is_zero = v0 == 0.0 and v1 == 0.0 and v2 == 0.0 and v3 == 0.0
         if not finite:
             bad = [i for i, v in enumerate(volts) if not math.isfinite(v)]
             self._latch(
@@ -319,16 +386,47 @@ class BoxFirmware:
             )
             self._last_received_zero = False
         elif self.fault is not None:
+            is_zero = v0 == 0.0 and v1 == 0.0 and v2 == 0.0 and v3 == 0.0
             self._last_received_zero = is_zero
             if is_zero and owner.session is None:
                 self._clear_fault()  # raw box: all-zero commands leave the fault, no step
+        elif defer:
+            self._pending = (volts, owner, now)  # applied by after_reply
         else:
-            board.apply_volts(volts, now, advance=not defer)
+            board.apply_volts(volts, now)
 
         if self.config.mode == MODE_STREAM:
             return None
         sample = self._last_sample = self._sample_bytes(now)
         return self._reply(sample, sender, transport, now)
+
+    def after_reply(self, now: float) -> None:
+        """What the adapter calls once the reply has left (with ``defer_plant``), while the
+        host computes: apply the command, advance the plant to ``now``, convert the ADC
+        reading of the next sample."""
+        if self._pending is not None:
+            self._apply_pending()
+        board = self.board
+        board.advance(now)
+        # The plant stands still until the next advance: latch its position now, so that
+        # the next sample only reads the registers (a reset of the counters in between
+        # still shows), and convert the ADC. A board without a clock: nothing prepared.
+        at = self._prepared_at = getattr(board, "time_s", None)
+        if at is None:
+            return
+        decoders = self._latched = getattr(board, "decoders", None)
+        if decoders is not None:
+            board.read_counts()
+        self._adc = board.read_adc() if self._rx_values > 7 else None
+        amps = getattr(board, "amplifiers", None)
+        self._amps = amps if isinstance(amps, tuple) and len(amps) == 4 else None
+
+    def _apply_pending(self) -> None:
+        volts, owner, at = self._pending
+        self._pending = None
+        # not if a fault was latched, or the owner changed, since the command came in
+        if self.fault is None and owner is self._owner and owner.peer is not None:
+            self.board.apply_volts(volts, at, advance=False)
 
     def _reply(self, sample: bytes, sender: Hashable, transport: str, now: float) -> Reply:
         send_at = now
@@ -345,20 +443,29 @@ class BoxFirmware:
         bits = 0
         fault = self.fault
         if fault is not None:
-            bits |= SampleStatus.FAULT
-            if fault.code == FaultCode.WATCHDOG:
-                bits |= SampleStatus.WATCHDOG
-        board = self.board
-        if board.clamped:
-            bits |= SampleStatus.CURRENT_CLAMPED
-        if board.folding_back:
-            bits |= SampleStatus.THERMAL_FOLDBACK
+            bits = _FAULT_BITS if fault.code == FaultCode.WATCHDOG else _FAULT_BIT
+        amps = self._amps
+        if amps is not None:  # the four amplifiers read directly: what board.clamped does
+            a0, a1, a2, a3 = amps
+            clamped = a0.clamped or a1.clamped or a2.clamped or a3.clamped
+            folding = a0.folding_back or a1.folding_back or a2.folding_back or a3.folding_back
+        else:
+            board = self.board
+            clamped, folding = board.clamped, board.folding_back
+        if clamped:
+            bits |= _CLAMPED_BIT
+        if folding:
+            bits |= _FOLDBACK_BIT
         if self.config.mode == MODE_STREAM:
-            bits |= SampleStatus.STREAM_MODE
-        return int(bits)
+            bits |= _STREAM_BIT
+        return bits
 
     def _sample_bytes(self, now: float) -> bytes:
-        counts = self.board.read_counts()
+        board = self.board
+        at = self._prepared_at
+        prepared = at is not None and at == board.time_s  # the board has not moved since
+        latched = self._latched
+        counts = latched.read() if prepared and latched is not None else board.read_counts()
         n = self._rx_values
         self.counters.samples_sent += 1
         if n == 4:
@@ -373,7 +480,9 @@ class BoxFirmware:
         status = self._status_bits()
         if n == 7:
             return self._rx_pack(*counts, seq, stamp, status)
-        adc = self.board.read_adc()
+        adc = self._adc if prepared else None
+        if adc is None:
+            adc = board.read_adc()
         return self._rx_pack(*counts, seq, stamp, status, *adc[: n - 7])
 
     def poll(self, now: float) -> None:
@@ -429,8 +538,14 @@ class BoxFirmware:
             except VersionMismatchError as exc:
                 return ErrorReply(ErrorCode.VERSION_MISMATCH, str(exc))
             session.greeted = True
+            session.nonce = None if self.secret is None else new_nonce()  # fresh per hello
             return HelloReply(
-                PROTOCOL_VERSION, self.box_name, SAMPLE_SIZES, CONTROL_SIZES, self.device_name
+                PROTOCOL_VERSION,
+                self.box_name,
+                SAMPLE_SIZES,
+                CONTROL_SIZES,
+                self.device_name,
+                session.nonce,
             )
         if not session.greeted:
             return ErrorReply(ErrorCode.NOT_INITIALISED, "send hello first")
@@ -442,8 +557,12 @@ class BoxFirmware:
             self._latch(FaultCode.STOP_REQUESTED, f"stop requested by {session.peer}", now)
             return Ack(request.TYPE)
         if isinstance(request, Claim):
+            refusal = self._check_mac(request, session)
+            if refusal is not None:
+                self.mgmt_counters.not_authorized += 1
+                return refusal
             owner = self._owner
-            if owner.session is not None and owner.session is not session:
+            if not (owner.session is None or owner.session is session or self._is_locked()):
                 return ErrorReply(
                     ErrorCode.ALREADY_OWNED, f"the box is owned by {owner.session.peer}"
                 )
@@ -479,6 +598,19 @@ class BoxFirmware:
             return self._configure(request, now)
         return ErrorReply(ErrorCode.UNKNOWN_MESSAGE, f"unexpected request {request.TYPE}")
 
+    def _check_mac(self, request: Claim, session: Session) -> ErrorReply | None:
+        """None if the claim may go ahead: the box has no secret, or the claim's MAC is the
+        HMAC of this session's nonce under it."""
+        if self.secret is None:
+            return None
+        if request.mac is None:
+            why = "no mac, and this box has a secret"
+        elif session.nonce is None or not mac_matches(self.secret, session.nonce, request.mac):
+            why = "the mac does not match this box's secret"
+        else:
+            return None
+        return ErrorReply(ErrorCode.NOT_AUTHORIZED, f"claim not authorized: {why}")
+
     def _configure(self, req: Configure, now: float) -> Response:
         updates = {
             k: getattr(req, k)
@@ -508,7 +640,7 @@ class BoxFirmware:
         (packet sizes, mode, rates, watchdog, current limits): the next host finds the box as
         it was started, whatever the last one configured."""
         self.board.zero_outputs(now)
-        self._owner = _Owner()
+        self._owner = self._unowned()
         self._armed = False
         self._apply_config(self._startup_config)
         if tuple(self.board.current_limit_a) != self._startup_limits:
@@ -540,7 +672,9 @@ class BoxFirmware:
         board = self.board
         owner = self._owner
         owner_text = None
-        if owner.session is not None:
+        if self._is_locked():
+            owner_text = None
+        elif owner.session is not None:
             owner_text = owner.session.peer
         elif owner.peer is not None:
             owner_text = _peer_text(owner.peer)
@@ -555,7 +689,16 @@ class BoxFirmware:
             mode=self.config.mode,
             rx_bytes=self.config.rx_bytes,
             tx_bytes=self.config.tx_bytes,
+            management=self.mgmt_counters.as_dict(),
         )
+
+
+#: the sample's status bits as plain ints (no IntFlag arithmetic per sample)
+_FAULT_BIT = int(SampleStatus.FAULT)
+_FAULT_BITS = int(SampleStatus.FAULT | SampleStatus.WATCHDOG)
+_CLAMPED_BIT = int(SampleStatus.CURRENT_CLAMPED)
+_FOLDBACK_BIT = int(SampleStatus.THERMAL_FOLDBACK)
+_STREAM_BIT = int(SampleStatus.STREAM_MODE)
 
 
 def _port_matches(sender: Hashable, port: int) -> bool:

@@ -18,6 +18,7 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import errno
+import math
 import os
 import socket
 import threading
@@ -34,7 +35,7 @@ from protocol.errors import (
     RemoteProtocolError,
 )
 from protocol.framing import FrameReassembler, LengthPrefixedReassembler
-from protocol.management import ErrorReply, decode_body, encode_message
+from protocol.management import UNSOLICITED_ID, ErrorReply, decode_body, encode_message
 
 #: below this hold the reply is sent after a blocking sleep (loop timers have ~1 ms grain)
 _SLEEP_BELOW_S = 0.002
@@ -183,44 +184,149 @@ class DataTCP(asyncio.Protocol):
             self.box.firmware.data_peer_lost(self.peer, clock())
 
 
+#: management connections open at once; one more is answered TOO_MANY_CONNECTIONS and closed
+DEFAULT_MAX_MGMT_CONNECTIONS = 8
+#: a management connection without a complete request for this long is closed (not the owner's)
+DEFAULT_MGMT_IDLE_TIMEOUT_S = 30.0
+
+
+def check_mgmt_limits(max_connections: object, idle_timeout_s: object) -> tuple[int, float]:
+    """The management server's bounds, or ``ConfigurationError``: at least one connection, a
+    positive finite idle timeout in s."""
+    if (
+        isinstance(max_connections, bool)
+        or not isinstance(max_connections, int)
+        or max_connections < 1
+    ):
+        raise ConfigurationError(
+            f"the maximum of management connections must be a whole number >= 1, "
+            f"got {max_connections!r}"
+        )
+    try:
+        timeout = float(idle_timeout_s)  # type: ignore[arg-type]
+    except (TypeError, ValueError):
+        timeout = math.nan
+    if isinstance(idle_timeout_s, bool) or not (math.isfinite(timeout) and timeout > 0):
+        raise ConfigurationError(
+            f"the management idle timeout must be a positive number of seconds, "
+            f"got {idle_timeout_s!r}"
+        )
+    return max_connections, timeout
+
+
 class Management(asyncio.Protocol):
+    """One management connection: frames in, the firmware's responses out. Bounded: beyond
+    ``box.max_mgmt_connections`` a connection is answered TOO_MANY_CONNECTIONS and closed at
+    once; one without a complete request for ``box.mgmt_idle_timeout_s`` is answered TIMEOUT
+    and closed (never the owner's: its claim and its data speak for it); while the peer does
+    not read its replies, its requests are not read either. Every case is counted in the
+    firmware's ``mgmt_counters``."""
+
     def __init__(self, box: BoxEmulator) -> None:
         self.box = box
         self.transport: asyncio.Transport | None = None
         self.frames = LengthPrefixedReassembler()
         self.session: Session | None = None
+        self._idle: asyncio.TimerHandle | None = None
+        self._closed_on_error = False
 
     def connection_made(self, transport) -> None:  # type: ignore[override]
         self.transport = transport
-        host, port = transport.get_extra_info("peername")[:2]
+        box = self.box
+        counters = box.firmware.mgmt_counters
+        if len(box.mgmt_connections) >= box.max_mgmt_connections:
+            counters.refused += 1
+            self._close_with(
+                ErrorCode.TOO_MANY_CONNECTIONS,
+                f"the box has its maximum of {box.max_mgmt_connections} management "
+                "connections open: try again later",
+            )
+            return
+        peer = transport.get_extra_info("peername")
+        host, port = peer[:2] if peer else ("?", 0)
         self.session = Session(peer=f"{host}:{port}")
-        self.box.mgmt_connections.add(self)
+        box.mgmt_connections.add(self)
+        counters.accepted += 1
+        counters.open = len(box.mgmt_connections)
+        self._arm_idle()
+
+    def _arm_idle(self) -> None:
+        if self._idle is not None:
+            self._idle.cancel()
+        loop = asyncio.get_running_loop()
+        self._idle = loop.call_later(self.box.mgmt_idle_timeout_s, self._idle_expired)
+
+    def _idle_expired(self) -> None:
+        self._idle = None
+        if self.transport.is_closing():
+            return
+        firmware = self.box.firmware
+        if firmware.owns(self.session):
+            self._arm_idle()  # the owner is never closed for idleness
+            return
+        firmware.mgmt_counters.idle_closed += 1
+        self._close_with(
+            ErrorCode.TIMEOUT,
+            f"no complete request for {self.box.mgmt_idle_timeout_s:g} s: connection closed",
+        )
+
+    def _close_with(self, code: ErrorCode, message: str) -> None:
+        """Say why (an error of id 0), then close at once, whatever is left unsent."""
+        self._closed_on_error = True
+        with contextlib.suppress(Exception):  # the peer may be gone already
+            self._error(UNSOLICITED_ID, code, message)
+        self.transport.abort()
 
     def data_received(self, data: bytes) -> None:
+        if self.session is None or self.transport.is_closing():
+            return  # refused or closing: nothing more is read
+        firmware = self.box.firmware
         try:
             bodies = self.frames.feed(data)
         except FrameTooLargeError as exc:
-            self._error(0, exc.code, str(exc))
+            firmware.mgmt_counters.too_large += 1
+            self._closed_on_error = True
+            self._error(UNSOLICITED_ID, exc.code, str(exc))
             self.transport.close()
             return
+        if bodies:
+            self._arm_idle()
         for body in bodies:
             try:
                 env = decode_body(body)
             except RemoteProtocolError as exc:
-                self.box.firmware.counters.malformed += 1
-                self._error(0, exc.code, str(exc))
+                firmware.mgmt_counters.malformed += 1
+                self._error(getattr(exc, "request_id", UNSOLICITED_ID), exc.code, str(exc))
                 continue
             with self.box.lock:
-                response = self.box.firmware.handle_request(env.message, self.session, clock())
+                response = firmware.handle_request(env.message, self.session, clock())
             self.transport.write(encode_message(response, env.id))
+
+    def pause_writing(self) -> None:
+        """The peer does not read its replies: stop reading its requests until it does."""
+        self.transport.pause_reading()
+
+    def resume_writing(self) -> None:
+        if not self.transport.is_closing():
+            self.transport.resume_reading()
 
     def _error(self, msg_id: int, code: ErrorCode, message: str) -> None:
         self.transport.write(encode_message(ErrorReply(int(code), message), msg_id))
 
     def connection_lost(self, exc) -> None:
-        self.box.mgmt_connections.discard(self)
-        with self.box.lock:
-            self.box.firmware.session_closed(self.session, clock())
+        if self._idle is not None:
+            self._idle.cancel()
+            self._idle = None
+        if self.session is None:
+            return  # refused at once: it never had a session
+        box = self.box
+        counters = box.firmware.mgmt_counters
+        box.mgmt_connections.discard(self)
+        counters.open = len(box.mgmt_connections)
+        if self.frames.pending and not self._closed_on_error:
+            counters.truncated += 1  # the peer stopped in the middle of a frame
+        with box.lock:
+            box.firmware.session_closed(self.session, clock())
 
 
 @dataclass(frozen=True, slots=True)
@@ -233,7 +339,17 @@ class Endpoints:
 class BoxEmulator:
     """The running box: servers plus the timer that polls the firmware."""
 
-    def __init__(self, firmware: BoxFirmware, *, busy_poll: bool = False) -> None:
+    def __init__(
+        self,
+        firmware: BoxFirmware,
+        *,
+        busy_poll: bool = False,
+        max_mgmt_connections: int = DEFAULT_MAX_MGMT_CONNECTIONS,
+        mgmt_idle_timeout_s: float = DEFAULT_MGMT_IDLE_TIMEOUT_S,
+    ) -> None:
+        self.max_mgmt_connections, self.mgmt_idle_timeout_s = check_mgmt_limits(
+            max_mgmt_connections, mgmt_idle_timeout_s
+        )
         self.firmware = firmware
         firmware.defer_plant = True  # the plant catches up after each reply (catch_up)
         #: serialises the firmware between the event loop and the busy-poll thread
@@ -250,9 +366,10 @@ class BoxEmulator:
         self.endpoints: Endpoints | None = None
 
     def catch_up(self) -> None:
-        """Advance the plant to now: called once the reply has left, while the host works."""
+        """Once the reply has left, while the host works: apply the command, advance the
+        plant to now, prepare the next sample (``BoxFirmware.after_reply``)."""
         with self.lock:
-            self.firmware.board.advance(clock())
+            self.firmware.after_reply(clock())
 
     def _spin_udp(self, sock: socket.socket) -> None:
         """The busy-poll data path: spin on the non-blocking UDP socket (one core at 100 %),
@@ -280,7 +397,7 @@ class BoxEmulator:
                     pass
                 sendto(reply.data, addr)
             with lock:
-                firmware.board.advance(clock())
+                firmware.after_reply(clock())
 
     async def start(self, host: str = "127.0.0.1", port: int = 0, mgmt_port: int | None = None):
         """Bind UDP and TCP data on ``port`` (0: any free port, the same for both) and

@@ -1,14 +1,18 @@
 """Asyncio client of the box's management channel (docs/protocol.md, "Management channel"):
 a thin adapter over the pure codecs of ``protocol.management``. One request at a time, each
 with a timeout; errors come back as the protocol's exceptions (``RemoteError`` with the box's
-code, ``VersionMismatchError``, ``HapticTimeoutError``)."""
+code, ``VersionMismatchError``, ``HapticTimeoutError``).
+
+A box with a secret sends a nonce in its ``hello_reply``; ``claim(..., secret=...)`` answers
+it with the MAC (``protocol.management.claim_mac``), and a refused claim says what to do."""
 
 from __future__ import annotations
 
 import asyncio
 import itertools
 
-from protocol.errors import HapticError, HapticTimeoutError, RemoteProtocolError
+from protocol.codes import ErrorCode
+from protocol.errors import HapticError, HapticTimeoutError, RemoteError, RemoteProtocolError
 from protocol.management import (
     PROTOCOL_VERSION,
     Ack,
@@ -29,8 +33,10 @@ from protocol.management import (
     Status,
     Stop,
     check_version,
+    claim_mac,
     encode_message,
     expect_reply,
+    normalise_secret,
 )
 
 DEFAULT_TIMEOUT_S = 1.0
@@ -49,6 +55,8 @@ class ManagementClient:
         self.address = address
         self.timeout_s = DEFAULT_TIMEOUT_S
         self.box_version: tuple[int, int] | None = None
+        #: the nonce of the last hello_reply: None for a box without a secret
+        self.nonce: str | None = None
 
     @classmethod
     async def connect(
@@ -120,10 +128,37 @@ class ManagementClient:
         reply = await self.request(Hello(PROTOCOL_VERSION, client))
         check_version(PROTOCOL_VERSION, reply.version, we="host", they="box")
         self.box_version = reply.version
+        self.nonce = reply.nonce  # type: ignore[attr-defined]
         return reply  # type: ignore[return-value]
 
-    async def claim(self, data_port: int | None = None) -> Ack:
-        return await self.request(Claim(data_port))  # type: ignore[return-value]
+    async def claim(
+        self,
+        data_port: int | None = None,
+        *,
+        mac: str | None = None,
+        secret: bytes | str | None = None,
+    ) -> Ack:
+        """Claim the box. ``mac`` is sent as given; otherwise, with ``secret``, it is the MAC
+        of the last hello's nonce (a box without a secret sent none and needs none). A box
+        that refuses the claim (``NOT_AUTHORIZED``) raises ``RemoteError`` saying what to do."""
+        if mac is None and secret is not None and self.nonce is not None:
+            mac = claim_mac(normalise_secret(secret), self.nonce)
+        try:
+            return await self.request(Claim(data_port, mac))  # type: ignore[return-value]
+        except RemoteError as exc:
+            if exc.code != ErrorCode.NOT_AUTHORIZED:
+                raise
+            if mac is None:
+                text = (
+                    f"the box at {self.address} needs a secret to be claimed ({exc}): give it "
+                    "with --secret-file FILE, or secret= to host.connect"
+                )
+            else:
+                text = (
+                    f"the box at {self.address} refused the claim ({exc}): check that the "
+                    "secret given is the box's"
+                )
+            raise RemoteError(text, ErrorCode.NOT_AUTHORIZED) from None
 
     async def release(self) -> Ack:
         return await self.request(Release())  # type: ignore[return-value]

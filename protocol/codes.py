@@ -37,10 +37,14 @@ class ErrorCode(IntEnum):
     FAULT_LATCHED = 11
     #: a fault cannot be cleared while its condition persists (non-zero command, hot motor)
     CANNOT_CLEAR = 12
-    #: no answer in time
+    #: no answer in time (on the management port: no complete request in time)
     TIMEOUT = 13
     #: the real-time link lost too many consecutive replies
     LINK_LOST = 14
+    #: a claim without a valid MAC of the box's nonce under the box's secret
+    NOT_AUTHORIZED = 15
+    #: the management server has its maximum of connections open: this one is closed
+    TOO_MANY_CONNECTIONS = 16
 
 
 class FaultCode(IntEnum):

@@ -229,7 +229,7 @@ class PacketLayout:
         values = tuple(0 if v is None else v for v in flat[: self.n_values])
         try:
             return self.struct.pack(*values)
-        except (struct.error, TypeError) as exc:
+        except (struct.error, TypeError, OverflowError) as exc:  # 1e39 V overflows float32
             raise LocalProtocolError(f"cannot encode {value!r} as {self!r}: {exc}") from None
 
     def decode(self, buf: bytes | bytearray | memoryview) -> EncoderSample | MotorCommand:

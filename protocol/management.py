@@ -12,20 +12,30 @@ one response with the same ``id``: its reply type, or ``error`` with an ``ErrorC
 
 Every message is a frozen, slotted dataclass checked when built; ``docs/protocol.md`` lists
 them all, and the test suite checks that list against ``MESSAGE_TYPES``.
+
+Authenticated ownership. A box with a shared secret sends a fresh random ``nonce`` in every
+``hello_reply``; a ``claim`` must then carry ``mac``, ``claim_mac(secret, nonce)``: the
+HMAC-SHA256 of the nonce's bytes under the secret, as lowercase hex. ``normalise_secret`` and
+``secret_from_file_contents`` are the one definition of what a secret is, for both ends.
 """
 
 from __future__ import annotations
 
+import hashlib
+import hmac
 import math
+import secrets
+import stat
 import types
 import typing
-from dataclasses import dataclass, fields
+from dataclasses import dataclass, field, fields
 from typing import Any, ClassVar
 
 import msgpack
 
 from protocol.codes import ErrorCode, FaultCode
 from protocol.errors import (
+    ConfigurationError,
     LocalProtocolError,
     RemoteError,
     RemoteProtocolError,
@@ -41,7 +51,7 @@ from protocol.layouts import (
 )
 
 #: (major, minor); peers are compatible when the majors are equal
-PROTOCOL_VERSION: tuple[int, int] = (1, 0)
+PROTOCOL_VERSION: tuple[int, int] = (1, 1)
 
 #: real-time modes of the box
 MODE_LOCKSTEP = "lockstep"
@@ -61,6 +71,25 @@ COUNTER_NAMES = (
     "duplicate",
     "samples_sent",
 )
+#: management-server counters of ``status_reply.management``, in this order in docs/protocol.md
+#: (``open`` is the number of management connections open now, the others count events)
+MGMT_COUNTER_NAMES = (
+    "accepted",
+    "open",
+    "refused",
+    "idle_closed",
+    "truncated",
+    "malformed",
+    "too_large",
+    "not_authorized",
+)
+
+#: random bytes in a nonce (sent as twice as many lowercase hex digits)
+NONCE_BYTES = 16
+#: the longest secret accepted, in bytes, and the most a secret file is read of
+MAX_SECRET_BYTES = 4096
+MAX_SECRET_FILE_BYTES = 65536
+_HEX = frozenset("0123456789abcdef")
 
 
 def format_version(version: tuple[int, int]) -> str:
@@ -74,6 +103,66 @@ def check_version(ours: tuple[int, int], theirs: tuple[int, int], *, we: str, th
             f"incompatible protocol versions: {they} speaks {format_version(theirs)}, "
             f"{we} speaks {format_version(ours)} (the major versions must match)"
         )
+
+
+# ---- authentication ------------------------------------------------------------------------
+
+
+def normalise_secret(value: bytes | bytearray | str, what: str = "secret") -> bytes:
+    """The secret as the MAC uses it: bytes (a str is UTF-8 encoded) with surrounding ASCII
+    whitespace stripped; ``ConfigurationError`` for anything else, or an empty or overlong one."""
+    if isinstance(value, str):
+        value = value.encode("utf-8")
+    if not isinstance(value, bytes | bytearray):
+        raise ConfigurationError(f"{what} must be bytes or a string, got {type(value).__name__}")
+    key = bytes(value).strip()
+    if not key:
+        raise ConfigurationError(f"{what} is empty")
+    if len(key) > MAX_SECRET_BYTES:
+        raise ConfigurationError(f"{what} is longer than {MAX_SECRET_BYTES} bytes")
+    return key
+
+
+def secret_from_file_contents(
+    data: bytes, mode: int, name: str, *, check_permissions: bool = True
+) -> bytes:
+    """The secret in a secret file, given its bytes and its ``st_mode`` (the reading is the
+    caller's, at most ``MAX_SECRET_FILE_BYTES + 1`` of them): a regular file, not readable or
+    writable by other users (where the mode says so: ``check_permissions``), holding at most
+    ``MAX_SECRET_BYTES`` besides surrounding whitespace. ``ConfigurationError`` naming it."""
+    if not stat.S_ISREG(mode):
+        raise ConfigurationError(f"secret file {name} is not a regular file")
+    if len(data) > MAX_SECRET_FILE_BYTES:
+        raise ConfigurationError(f"secret file {name} is longer than {MAX_SECRET_BYTES} bytes")
+    if check_permissions and mode & (stat.S_IROTH | stat.S_IWOTH):
+        raise ConfigurationError(
+            f"secret file {name} is readable or writable by other users "
+            f"(mode {stat.S_IMODE(mode):04o}): chmod o-rw {name}"
+        )
+    return normalise_secret(data, f"secret file {name}")
+
+
+def new_nonce() -> str:
+    """A fresh random nonce for a ``hello_reply``: ``NONCE_BYTES`` from ``secrets``, as hex."""
+    return secrets.token_hex(NONCE_BYTES)
+
+
+def claim_mac(secret: bytes, nonce: str) -> str:
+    """The ``mac`` of a claim: HMAC-SHA256 under ``secret`` of the nonce's bytes (the
+    ``NONCE_BYTES`` its hex digits spell), as 64 lowercase hex digits."""
+    return hmac.new(secret, bytes.fromhex(nonce), hashlib.sha256).hexdigest()
+
+
+def mac_matches(secret: bytes, nonce: str, mac: object) -> bool:
+    """Whether ``mac`` is ``claim_mac(secret, nonce)``, compared in constant time."""
+    if not isinstance(mac, str):
+        return False
+    want = claim_mac(secret, nonce).encode("ascii")
+    return hmac.compare_digest(want, mac.encode("utf-8", "surrogatepass"))
+
+
+def _is_nonce(value: object) -> bool:
+    return isinstance(value, str) and len(value) == 2 * NONCE_BYTES and set(value) <= _HEX
 
 
 # ---- validation helpers --------------------------------------------------------------------
@@ -276,14 +365,18 @@ class Claim(Request):
     """Become the box's owner (the only host whose commands it obeys). ``data_port`` is the
     local port of the host's data socket: only packets from that port (at the management
     connection's address) are then obeyed. Without it, the first data sender after the claim
-    is bound as the owner's data endpoint."""
+    is bound as the owner's data endpoint. ``mac``: ``claim_mac(secret, nonce)`` for a box
+    whose ``hello_reply`` carried a nonce (a box without a secret ignores it)."""
 
     TYPE: ClassVar[str] = "claim"
     data_port: int | None = None
+    mac: str | None = None
 
     def __post_init__(self) -> None:
         if self.data_port is not None and not 0 < self.data_port < 65536:
             raise _bad(f"data_port {self.data_port} is not a port number")
+        if self.mac is not None and not isinstance(self.mac, str):
+            raise _bad(f"mac must be a string or nil, got {type(self.mac).__name__}")
 
 
 @dataclass(frozen=True, slots=True)
@@ -338,7 +431,9 @@ class Stop(Request):
 class HelloReply(Response):
     """The box's answer to a compatible hello. ``device`` names the device the box drives
     (the ``name`` of its parameter table, e.g. "spbs"), or is None for a box that does not
-    know it; a box that omits the field decodes to None."""
+    know it; a box that omits the field decodes to None. ``nonce``: None for a box without a
+    secret, else ``NONCE_BYTES`` fresh random bytes as lowercase hex, new with every hello,
+    that the session's claims must authenticate (``claim_mac``)."""
 
     TYPE: ClassVar[str] = "hello_reply"
     version: tuple[int, int] = PROTOCOL_VERSION
@@ -346,10 +441,13 @@ class HelloReply(Response):
     sample_sizes: tuple[int, ...] = SAMPLE_SIZES
     control_sizes: tuple[int, ...] = CONTROL_SIZES
     device: str | None = None
+    nonce: str | None = None
 
     def __post_init__(self) -> None:
         if self.device is not None and not isinstance(self.device, str):
             raise _bad(f"device must be a string or nil, got {type(self.device).__name__}")
+        if self.nonce is not None and not _is_nonce(self.nonce):
+            raise _bad(f"nonce must be nil or {2 * NONCE_BYTES} lowercase hex digits")
 
 
 @dataclass(frozen=True, slots=True)
@@ -386,7 +484,8 @@ class AdcReading(Response):
 class Status(Response):
     """The box's state. ``fault`` is None when the outputs are enabled. Currents in A per
     channel: what was commanded (after the DAC) and what the amplifiers deliver (after the
-    limits). ``counters`` has the keys of ``COUNTER_NAMES``."""
+    limits). ``counters`` has the keys of ``COUNTER_NAMES`` (the data port),
+    ``management`` those of ``MGMT_COUNTER_NAMES`` (the management server)."""
 
     TYPE: ClassVar[str] = "status_reply"
     fault: Fault | None
@@ -399,6 +498,7 @@ class Status(Response):
     mode: str = MODE_LOCKSTEP
     rx_bytes: int = SAMPLE_BASE_SIZE
     tx_bytes: int = CONTROL_BASE_SIZE
+    management: dict[str, int] = field(default_factory=dict)
 
 
 @dataclass(frozen=True, slots=True)
@@ -473,11 +573,14 @@ def encode_message(message: Message, msg_id: int) -> bytes:
 
 
 def decode_body(body: bytes) -> Envelope:
-    """A frame body -> ``Envelope``; ``RemoteProtocolError`` with a code otherwise."""
+    """A frame body -> ``Envelope``; ``RemoteProtocolError`` with a code otherwise. Once the
+    body's integer ``id`` was read, the error's ``request_id`` attribute is it (else 0,
+    ``UNSOLICITED_ID``), for the answer to carry."""
     try:
         data = msgpack.unpackb(body, raw=False, strict_map_key=True)
     except Exception as exc:  # msgpack documents that unpack may raise anything
-        raise RemoteProtocolError(f"management frame is not valid msgpack: {exc}") from None
+        reason = str(exc) or type(exc).__name__
+        raise RemoteProtocolError(f"management frame is not valid msgpack: {reason}") from None
     if not isinstance(data, dict):
         raise RemoteProtocolError(f"management message must be a map, got {type(data).__name__}")
     msg_type = data.pop("type", None)
@@ -486,13 +589,17 @@ def decode_body(body: bytes) -> Envelope:
         raise RemoteProtocolError("management message has no integer 'id'")
     cls = MESSAGE_TYPES.get(msg_type) if isinstance(msg_type, str) else None
     if cls is None:
-        raise RemoteProtocolError(
+        error = RemoteProtocolError(
             f"unknown management message type {msg_type!r}", ErrorCode.UNKNOWN_MESSAGE
         )
+        error.request_id = msg_id  # type: ignore[attr-defined]
+        raise error
     try:
         return Envelope(msg_id, cls.from_wire(data))
     except LocalProtocolError as exc:
-        raise RemoteProtocolError(f"{msg_type}: {exc}", exc.code) from None
+        error = RemoteProtocolError(f"{msg_type}: {exc}", exc.code)
+        error.request_id = msg_id  # type: ignore[attr-defined]
+        raise error from None
 
 
 class MessageReader:
@@ -507,11 +614,19 @@ class MessageReader:
         return [decode_body(b) for b in self._frames.feed(data)]
 
 
+#: the id of an ``error`` that answers no request of known id: the box could not read the
+#: request (or its id), or says why it closes the connection; a requester never uses it
+UNSOLICITED_ID = 0
+
+
 def expect_reply(request: Request, envelope: Envelope, request_id: int) -> Response:
     """Check that ``envelope`` answers ``request``: raise the peer's error as ``RemoteError``
-    (``VersionMismatchError`` for a refused hello), or ``RemoteProtocolError`` for a reply of
-    the wrong type or id."""
+    (``VersionMismatchError`` for a refused hello; also an ``error`` of id
+    ``UNSOLICITED_ID``, the box saying why it closes the connection), or
+    ``RemoteProtocolError`` for a reply of the wrong type or id."""
     msg = envelope.message
+    if envelope.id == UNSOLICITED_ID != request_id and isinstance(msg, ErrorReply):
+        raise msg.to_exception()
     if envelope.id != request_id:
         raise RemoteProtocolError(f"reply id {envelope.id} does not match request {request_id}")
     if isinstance(msg, ErrorReply):

@@ -121,3 +121,37 @@ def test_hello_reply_device_is_explained():
     note = " ".join(note.split())
     assert "`device` is the name of the device the box drives" in note
     assert "nil" in note and "omit `device`" in note
+
+
+def test_management_counters_are_documented():
+    from protocol.management import MGMT_COUNTER_NAMES
+
+    keys = re.search(r"`management` a map with the keys ([^;]+);", DOC).group(1)
+    assert re.findall(r"`(\w+)`", keys) == list(MGMT_COUNTER_NAMES)
+
+
+def test_the_mac_construction_is_written_out():
+    """The HMAC a third party must compute is in the spec, exactly as the code does it."""
+    import hashlib
+    import hmac
+
+    from protocol.management import NONCE_BYTES, claim_mac
+
+    section = DOC[DOC.index("### Authenticated ownership") : DOC.index("### Connection limits")]
+    text = " ".join(section.split())
+    assert "HMAC-SHA256( key = secret, message = bytes.fromhex(nonce) )" in text
+    assert f"{NONCE_BYTES} bytes" in text and f"{2 * NONCE_BYTES} lowercase hex digits" in text
+    assert "64 lowercase hex digits" in text and "NOT_AUTHORIZED" in text
+    assert "hmac.compare_digest" in text
+    nonce = "a5" * NONCE_BYTES
+    want = hmac.new(b"k", bytes.fromhex(nonce), hashlib.sha256).hexdigest()
+    assert claim_mac(b"k", nonce) == want and len(want) == 64
+
+
+def test_the_connection_limits_are_the_servers_defaults():
+    from das_emulator.servers import DEFAULT_MAX_MGMT_CONNECTIONS, DEFAULT_MGMT_IDLE_TIMEOUT_S
+
+    section = DOC[DOC.index("### Connection limits") : DOC.index("### Error codes")]
+    text = " ".join(section.split())
+    assert f"at most {DEFAULT_MAX_MGMT_CONNECTIONS} connections" in text
+    assert f"for {DEFAULT_MGMT_IDLE_TIMEOUT_S:g} s" in text

@@ -9,6 +9,7 @@ from host.cli import CliError
 from host.device import check_port
 from host.device import parse_das as _parse_das
 from protocol.errors import ConfigurationError
+from runtime.secrets import read_secret_file
 
 DEFAULT_DAS = "127.0.0.1:5005"
 
@@ -35,6 +36,22 @@ def timeout_s(args: argparse.Namespace) -> float:
     return args.timeout
 
 
+def secret_from_args(args: argparse.Namespace) -> bytes | None:
+    """The secret of ``--secret-file``, or None without it."""
+    path = getattr(args, "secret_file", None)
+    return None if path is None else read_secret_file(path)
+
+
+def add_secret_argument(parser: argparse.ArgumentParser) -> None:
+    parser.add_argument(
+        "--secret-file",
+        default=None,
+        metavar="FILE",
+        help="the box's shared secret (the file's bytes, surrounding whitespace stripped; "
+        "not readable by other users): needed to claim a box started with --secret-file",
+    )
+
+
 def add_das_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--das",
@@ -56,3 +73,4 @@ def add_das_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds to wait for the box to answer when connecting (default %(default)g)",
     )
+    add_secret_argument(parser)

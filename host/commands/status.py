@@ -1,5 +1,7 @@
 """Ask a box for its status over the management channel: the latched fault and its cause,
-the amplifiers' commanded and output current per channel, and the packet counters."""
+the amplifiers' commanded and output current per channel, the packet counters, the
+management server's counters, and whether claiming the box needs its secret. Reading the
+status needs no secret (a --secret-file given is checked all the same)."""
 
 from __future__ import annotations
 
@@ -9,7 +11,13 @@ import json
 from rich.console import Console
 from rich.table import Table
 
-from host.commands.common import add_das_arguments, mgmt_port, parse_das, timeout_s
+from host.commands.common import (
+    add_das_arguments,
+    mgmt_port,
+    parse_das,
+    secret_from_args,
+    timeout_s,
+)
 from host.management_client import ManagementClient
 from protocol.codes import FaultCode
 from runtime.aio import run as run_async
@@ -28,7 +36,7 @@ async def fetch_status(host: str, mgmt_port: int, timeout_s: float):
         return hello, await box.status()
 
 
-def status_json(status) -> dict:
+def status_json(status, hello=None) -> dict:
     fault = None
     if status.fault is not None:
         fault = {
@@ -47,6 +55,8 @@ def status_json(status) -> dict:
         "mode": status.mode,
         "rx_bytes": status.rx_bytes,
         "tx_bytes": status.tx_bytes,
+        "management": dict(getattr(status, "management", {}) or {}),
+        "secret_required": None if hello is None else getattr(hello, "nonce", None) is not None,
     }
 
 
@@ -54,8 +64,9 @@ def run(args: argparse.Namespace) -> int:
     host, port = parse_das(args.das)
     mgmt = mgmt_port(args)
     mgmt = mgmt if mgmt is not None else port + 1
+    secret_from_args(args)  # a bad secret file is refused, as by run
     hello, status = run_async(fetch_status(host, mgmt, timeout_s(args)))
-    data = status_json(status)
+    data = status_json(status, hello)
     if args.json:
         print(json.dumps(data, indent=2))
         return 0
@@ -65,6 +76,7 @@ def run(args: argparse.Namespace) -> int:
         f"[bold]{hello.box}[/] at {host}:{mgmt}, protocol {hello.version[0]}.{hello.version[1]}"
         f", up {data['uptime_s']:.1f} s, {data['mode']} {data['rx_bytes']}/{data['tx_bytes']} B"
         f", owner {data['owner'] or 'none'}"
+        f", claims {'need the secret' if data['secret_required'] else 'need no secret'}"
     )
     console.print(
         "fault: [green]none[/]"
@@ -80,4 +92,9 @@ def run(args: argparse.Namespace) -> int:
         counters.add_row(k, str(v))
     counters.add_row("watchdog_trips", str(data["watchdog_trips"]))
     console.print(counters)
+    if data["management"]:
+        mgmt_table = Table("management", "value")
+        for k, v in data["management"].items():
+            mgmt_table.add_row(k, str(v))
+        console.print(mgmt_table)
     return 0

@@ -16,6 +16,8 @@ from protocol.codes import ErrorCode, FaultCode, SampleStatus
 from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 from protocol.management import (
+    MGMT_COUNTER_NAMES,
+    PROTOCOL_VERSION,
     Ack,
     Claim,
     ClearFault,
@@ -30,6 +32,8 @@ from protocol.management import (
     ResetCounters,
     Status,
     Stop,
+    claim_mac,
+    format_version,
 )
 
 HOST = ("127.0.0.1", 40000)
@@ -169,7 +173,7 @@ def test_requests_before_hello_and_version_mismatch():
     assert fw.handle_request(GetStatus(), s, 0.0).code == ErrorCode.NOT_INITIALISED
     reply = fw.handle_request(Hello(version=(2, 0)), s, 0.0)
     assert reply.code == ErrorCode.VERSION_MISMATCH and "2.0" in reply.message
-    assert "1.0" in reply.message
+    assert format_version(PROTOCOL_VERSION) in reply.message
 
 
 def test_every_management_message():
@@ -394,3 +398,128 @@ def test_bad_start_up_settings_are_configuration_errors():
         FirmwareConfig(stream_rate_hz=math.nan)
     with pytest.raises(ConfigurationError, match="unknown timing profile 'fast'"):
         BoxFirmware(FakeBoard(), profile="fast")
+
+
+# ---- authenticated ownership: a box with a secret ------------------------------------------
+
+SECRET = b"lab-secret"
+
+
+def make_locked(**config):
+    board = FakeBoard()
+    return board, BoxFirmware(board, FirmwareConfig(**config), secret=SECRET)
+
+
+def hello(fw, peer="127.0.0.1:50000"):
+    s = Session(peer)
+    reply = fw.handle_request(Hello(), s, 0.0)
+    assert isinstance(reply, HelloReply)
+    return s, reply
+
+
+def test_without_a_secret_hello_has_no_nonce_and_claims_need_no_mac():
+    _, fw = make()
+    s, reply = hello(fw)
+    assert reply.nonce is None and s.nonce is None
+    assert isinstance(fw.handle_request(Claim(), s, 0.0), Ack)
+    assert isinstance(fw.handle_request(Claim(mac="anything"), s, 0.0), Ack)  # ignored
+
+
+def test_with_a_secret_every_hello_carries_a_fresh_nonce():
+    _, fw = make_locked()
+    s, first = hello(fw)
+    again = fw.handle_request(Hello(), s, 0.0)
+    other, third = hello(fw, "127.0.0.1:50001")
+    nonces = {first.nonce, again.nonce, third.nonce}
+    assert len(nonces) == 3 and all(len(n) == 32 for n in nonces)
+    assert s.nonce == again.nonce and other.nonce == third.nonce
+
+
+def test_a_claim_with_the_right_mac_owns_the_box():
+    board, fw = make_locked()
+    s, reply = hello(fw)
+    ack = fw.handle_request(Claim(data_port=HOST[1], mac=claim_mac(SECRET, reply.nonce)), s, 0.0)
+    assert isinstance(ack, Ack)
+    assert fw.handle_request(GetStatus(), s, 0.0).owner == s.peer
+    assert fw.handle_command(cmd((0.3, 0, 0, 0)), HOST, "udp", 0.001) is not None
+    assert board.applied[-1] == pytest.approx((0.3, 0, 0, 0))
+
+
+@pytest.mark.parametrize(
+    "mac",
+    [None, "", "00" * 32, claim_mac(b"other", "00" * 16), "x" * 5000],
+    ids=["none", "empty", "zeros", "other-secret", "long"],
+)
+def test_a_claim_without_a_valid_mac_is_not_authorized_and_changes_nothing(mac):
+    board, fw = make_locked()
+    owner, reply = hello(fw, "127.0.0.1:1")
+    good = claim_mac(SECRET, reply.nonce)
+    assert isinstance(fw.handle_request(Claim(data_port=HOST[1], mac=good), owner, 0.0), Ack)
+    fw.handle_request(Configure(rx_bytes=24, tx_bytes=24, current_limit_a=(2.0,) * 4), owner, 0)
+    fw.handle_command(cmd((0.4, 0, 0, 0), size=24, echo=0), HOST, "udp", 0.001)
+    before = (fw.handle_request(GetStatus(), owner, 0.002), tuple(board.output_current_a))
+    intruder, _ = hello(fw, "10.0.0.9:2")
+    refused = fw.handle_request(Claim(data_port=OTHER[1], mac=mac), intruder, 0.003)
+    assert isinstance(refused, ErrorReply) and refused.code == ErrorCode.NOT_AUTHORIZED
+    assert "not authorized" in refused.message and "\n" not in refused.message
+    after = fw.handle_request(GetStatus(), owner, 0.004)
+    assert (after.owner, after.rx_bytes, after.tx_bytes, after.mode) == (
+        before[0].owner,
+        24,
+        24,
+        "lockstep",
+    )
+    assert tuple(board.output_current_a) == before[1] != (0.0,) * 4
+    assert board.current_limit_a == (2.0,) * 4 and fw.fault is None
+    assert after.management["not_authorized"] == 1
+    # the intruder's data is foreign, its owner-only requests are refused
+    assert fw.handle_command(cmd((1.0,) * 4, size=24, echo=0), OTHER, "udp", 0.005) is None
+    assert fw.handle_request(Release(), intruder, 0.006).code == ErrorCode.NOT_OWNER
+    assert board.applied[-1] == pytest.approx((0.4, 0, 0, 0))
+
+
+def test_a_mac_of_an_older_nonce_is_refused():
+    _, fw = make_locked()
+    s, first = hello(fw)
+    fw.handle_request(Hello(), s, 0.0)  # a new hello: a new nonce
+    reply = fw.handle_request(Claim(mac=claim_mac(SECRET, first.nonce)), s, 0.0)
+    assert reply.code == ErrorCode.NOT_AUTHORIZED
+    other, _ = hello(fw, "127.0.0.1:2")  # nor may one session use another's
+    assert fw.handle_request(Claim(mac=claim_mac(SECRET, s.nonce)), other, 0.0).code == (
+        ErrorCode.NOT_AUTHORIZED
+    )
+
+
+def test_a_box_with_a_secret_obeys_no_data_sender_before_an_authorised_claim():
+    board, fw = make_locked()
+    for i, sender in enumerate((HOST, OTHER, HOST)):
+        assert fw.handle_command(cmd((0.5, 0.5, 0, 0)), sender, "udp", i * 1e-3) is None
+    assert fw.counters.foreign == 3 and fw.counters.valid == 0
+    assert board.applied == [] and board.output_current_a == (0.0,) * 4
+    s, reply = hello(fw)
+    assert fw.handle_request(GetStatus(), s, 0.0).owner is None
+    assert isinstance(fw.handle_request(Claim(mac=claim_mac(SECRET, reply.nonce)), s, 0.0), Ack)
+    assert fw.handle_command(cmd((0.5, 0, 0, 0)), HOST, "udp", 0.01) is not None
+    # released (or its connection lost), the box is locked again
+    fw.handle_request(Release(), s, 0.02)
+    assert fw.handle_request(GetStatus(), s, 0.03).owner is None
+    assert fw.handle_command(cmd((0.5, 0, 0, 0)), HOST, "udp", 0.04) is None
+    assert board.output_current_a == (0.0,) * 4
+    s2, reply = hello(fw, "127.0.0.1:3")
+    assert isinstance(fw.handle_request(Claim(mac=claim_mac(SECRET, reply.nonce)), s2, 0.05), Ack)
+    fw.session_closed(s2, 0.06)
+    assert fw.handle_command(cmd((0.5, 0, 0, 0)), HOST, "udp", 0.07) is None
+
+
+def test_status_reports_the_management_counters():
+    _, fw = make()
+    status = fw.handle_request(GetStatus(), greeted(fw), 0.0)
+    assert list(status.management) == list(MGMT_COUNTER_NAMES)
+    assert set(status.management.values()) == {0}
+
+
+def test_a_secret_must_be_a_real_one():
+    for bad in (b"", b"  \n", 5):
+        with pytest.raises(ConfigurationError):
+            BoxFirmware(FakeBoard(), secret=bad)  # type: ignore[arg-type]
+    assert BoxFirmware(FakeBoard(), secret=" k\n").secret == b"k"

@@ -13,18 +13,22 @@ import pytest
 from das_emulator.board import Board
 from das_emulator.firmware import BoxFirmware, FirmwareConfig
 from das_emulator.servers import (
+    DEFAULT_MAX_MGMT_CONNECTIONS,
+    DEFAULT_MGMT_IDLE_TIMEOUT_S,
     AddressError,
     BindError,
     BoxEmulator,
     bind_error,
+    check_mgmt_limits,
     check_port,
     clock,
 )
 from host.management_client import ManagementClient
 from protocol.codes import ErrorCode, FaultCode
-from protocol.errors import ConfigurationError, RemoteError
-from protocol.framing import LENGTH_PREFIX
+from protocol.errors import ConfigurationError, HapticError, RemoteError
+from protocol.framing import LENGTH_PREFIX, frame_body
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
+from protocol.management import GetStatus, Hello, MessageReader, encode_message
 
 pytestmark = pytest.mark.integration
 
@@ -152,6 +156,10 @@ async def test_oversized_management_frame_closes_the_connection(box):
     data = await asyncio.wait_for(reader.read(), 2.0)  # the error frame, then EOF
     assert b"exceeds" in data
     writer.close()
+    [env] = MessageReader().feed(data)
+    assert env.id == 0 and env.message.code == ErrorCode.FRAME_TOO_LARGE
+    assert box.firmware.mgmt_counters.too_large == 1
+    assert box.firmware.mgmt_counters.truncated == 0  # closed by the box, not cut short
 
 
 async def test_busy_poll_udp_path_answers_and_counts():
@@ -330,3 +338,122 @@ def test_bind_error_reads_the_errno_an_event_loop_wraps():
     assert isinstance(err, AddressError) and "(tcp [::2]:5006)" in str(err)
     err = bind_error(OSError(errno.EACCES, "x"), "data", "tcp", "127.0.0.1", 80)
     assert isinstance(err, ConfigurationError) and "permission denied" in str(err)
+
+
+# ---- the management server's bounds: connection count, idle timeout, counters --------------
+
+
+def test_management_limits_are_checked():
+    assert check_mgmt_limits(DEFAULT_MAX_MGMT_CONNECTIONS, DEFAULT_MGMT_IDLE_TIMEOUT_S) == (8, 30.0)
+    assert check_mgmt_limits(1, 0.05) == (1, 0.05)
+    for n, t in [(0, 1.0), (-1, 1.0), (2.5, 1.0), (True, 1.0), (8, 0), (8, -1), (8, math.nan),
+                 (8, math.inf), (8, "x"), (8, True)]:  # fmt: skip
+        with pytest.raises(ConfigurationError, match="management"):
+            check_mgmt_limits(n, t)
+    with pytest.raises(ConfigurationError):
+        new_emulator(max_mgmt_connections=0)
+
+
+async def _wait_for(predicate, timeout_s=5.0):
+    deadline = clock() + timeout_s
+    while not predicate():
+        assert clock() < deadline, "condition not reached"
+        await asyncio.sleep(0.01)
+
+
+async def test_connections_beyond_the_maximum_are_refused_at_once_and_counted():
+    emulator = new_emulator(max_mgmt_connections=2)
+    ep = await emulator.start("127.0.0.1", 0, 0)
+    counters = emulator.firmware.mgmt_counters
+    try:
+        async with await ManagementClient.connect(ep.host, ep.mgmt_port) as a:
+            await a.hello()
+            b = await ManagementClient.connect(ep.host, ep.mgmt_port)
+            await b.hello()
+            reader, writer = await asyncio.open_connection(ep.host, ep.mgmt_port)
+            data = await asyncio.wait_for(reader.read(), 2.0)  # the reason, then EOF at once
+            writer.close()
+            [env] = MessageReader().feed(data)
+            assert env.id == 0 and env.message.code == ErrorCode.TOO_MANY_CONNECTIONS
+            assert "maximum of 2" in env.message.message
+            # a client that connects to a full box gets that one line as its error
+            c = await ManagementClient.connect(ep.host, ep.mgmt_port)
+            with pytest.raises(RemoteError, match="maximum of 2 management") as info:
+                await c.hello()
+            assert info.value.code == ErrorCode.TOO_MANY_CONNECTIONS
+            await c.close()
+            status = await a.status()
+            assert status.management["refused"] == 2 and status.management["open"] == 2
+            assert status.management["accepted"] == 2
+            await b.close()
+            await _wait_for(lambda: counters.open == 1)
+            async with await ManagementClient.connect(ep.host, ep.mgmt_port) as d:
+                await d.hello()  # a slot is free again
+        await _wait_for(lambda: counters.open == 0)
+    finally:
+        await emulator.close()
+
+
+async def test_idle_connections_are_closed_but_never_the_owners():
+    emulator = new_emulator(mgmt_idle_timeout_s=0.2)
+    ep = await emulator.start("127.0.0.1", 0, 0)
+    counters = emulator.firmware.mgmt_counters
+    try:
+        owner = await ManagementClient.connect(ep.host, ep.mgmt_port)
+        await owner.hello()
+        await owner.claim()
+        idle = await ManagementClient.connect(ep.host, ep.mgmt_port)
+        await idle.hello()
+        reader, writer = await asyncio.open_connection(ep.host, ep.mgmt_port)
+        writer.write(encode_message(Hello(), 1)[:5])  # half a frame, then silence
+        data = await asyncio.wait_for(reader.read(), 3.0)
+        [env] = MessageReader().feed(data)
+        assert env.id == 0 and env.message.code == ErrorCode.TIMEOUT
+        assert "no complete request for 0.2 s" in env.message.message
+        writer.close()
+        with pytest.raises(HapticError, match=r"closed the connection|no complete request"):
+            await idle.status()
+        await idle.close()
+        await asyncio.sleep(0.5)  # well past the timeout: the owner is still served
+        status = await owner.status()
+        assert status.owner is not None and status.management["idle_closed"] == 2
+        assert counters.truncated == 0  # closed by the box, not cut short by the peer
+        await owner.close()
+    finally:
+        await emulator.close()
+
+
+async def test_a_peer_that_stops_mid_frame_is_counted_and_changes_nothing(box):
+    ep = box.endpoints
+    frame = encode_message(GetStatus(), 3)
+    for cut in (1, 3, 4, len(frame) - 1):
+        _reader, writer = await asyncio.open_connection(ep.host, ep.mgmt_port)
+        writer.write(frame[:cut])
+        await writer.drain()
+        writer.close()
+        await writer.wait_closed()
+    counters = box.firmware.mgmt_counters
+    await _wait_for(lambda: counters.truncated == 4 and counters.open == 0)
+    async with await ManagementClient.connect(ep.host, ep.mgmt_port) as mc:
+        await mc.hello()
+        status = await mc.status()
+    assert status.management["truncated"] == 4 and status.owner is None
+    assert status.counters["malformed"] == 0
+
+
+async def test_bad_management_frames_are_counted_apart_from_the_data_port(box):
+    ep = box.endpoints
+    reader, writer = await asyncio.open_connection(ep.host, ep.mgmt_port)
+    try:
+        writer.write(frame_body(b"\xc1") + frame_body(b"\x93\x01\x02\x03"))
+        writer.write(encode_message(Hello(), 7) + encode_message(GetStatus(), 8))
+        messages = MessageReader()
+        got = []
+        while len(got) < 4:
+            got += messages.feed(await asyncio.wait_for(reader.read(65536), 2.0))
+        assert [e.id for e in got] == [0, 0, 7, 8]
+        assert got[0].message.code == ErrorCode.BAD_MESSAGE
+        status = got[3].message
+        assert status.management["malformed"] == 2 and status.counters["malformed"] == 0
+    finally:
+        writer.close()

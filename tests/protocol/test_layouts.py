@@ -173,3 +173,11 @@ def test_sample_fields_round_trip(counts, seq, size):
     value = EncoderSample(counts=tuple(counts), seq=seq)
     got = layout.decode(layout.encode(value))
     assert got.counts == tuple(counts) and got.seq == seq
+
+
+def test_a_command_beyond_float32_is_a_local_protocol_error():
+    from protocol.errors import LocalProtocolError
+    from protocol.layouts import MotorCommand
+
+    with pytest.raises(LocalProtocolError, match="cannot encode"):
+        control_layout(16).encode(MotorCommand((1e39, 0.0, 0.0, 0.0)))

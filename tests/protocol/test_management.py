@@ -1,8 +1,13 @@
 """Management messages: every type round-trips through the real framing and msgpack, every
-reader copes with any chunking, arbitrary bytes give a message or the documented error, and a
-version mismatch is refused with both versions named."""
+reader copes with any chunking, arbitrary bytes give a message or the documented error, a
+version mismatch is refused with both versions named, and the claim's MAC and the secret are
+what docs/protocol.md says."""
 
 from __future__ import annotations
+
+import hashlib
+import hmac
+import stat
 
 import msgpack
 import pytest
@@ -10,7 +15,7 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from protocol import ErrorCode, FaultCode, RemoteError, RemoteProtocolError, VersionMismatchError
-from protocol.errors import LocalProtocolError
+from protocol.errors import ConfigurationError, LocalProtocolError
 from protocol.framing import frame_body
 from protocol.management import (
     MESSAGE_TYPES,
@@ -35,9 +40,15 @@ from protocol.management import (
     Status,
     Stop,
     check_version,
+    claim_mac,
     decode_body,
     encode_message,
     expect_reply,
+    format_version,
+    mac_matches,
+    new_nonce,
+    normalise_secret,
+    secret_from_file_contents,
 )
 
 EXAMPLES = [
@@ -54,6 +65,7 @@ EXAMPLES = [
     ),
     Claim(),
     Claim(data_port=40000),
+    Claim(data_port=40000, mac="ab" * 32),
     Release(),
     ResetCounters(),
     ReadAdc(),
@@ -62,6 +74,7 @@ EXAMPLES = [
     Stop(),
     HelloReply(box="emulator"),
     HelloReply(box="emulator", device="spbs"),
+    HelloReply(box="emulator", device="spbs", nonce="0f" * 16),
     Configured(24, 24, "lockstep", 1000.0, 0.02, (5.0, 5.0, 5.0, 5.0)),
     Ack("claim"),
     AdcReading(codes=(0, 4095, 2048, 0, 0, 0, 0, 0), volts=(0.0, 5.0, 2.5, 0, 0, 0, 0, 0)),
@@ -82,7 +95,17 @@ EXAMPLES = [
         watchdog_trips=0,
         uptime_s=0.0,
     ),
+    Status(
+        fault=None,
+        commanded_current_a=(0.0,) * 4,
+        output_current_a=(0.0,) * 4,
+        counters={},
+        watchdog_trips=0,
+        uptime_s=1.0,
+        management={"accepted": 3, "open": 1, "refused": 2, "not_authorized": 1},
+    ),
     ErrorReply(ErrorCode.NOT_OWNER, "another host owns the box"),
+    ErrorReply(ErrorCode.NOT_AUTHORIZED, "claim not authorized"),
 ]
 
 
@@ -177,7 +200,7 @@ def test_version_mismatch_is_refused_naming_both_versions():
     with pytest.raises(VersionMismatchError) as info:
         check_version(PROTOCOL_VERSION, (2, 1), we="box", they="host")
     text = str(info.value)
-    assert "2.1" in text and "1.0" in text
+    assert "2.1" in text and format_version(PROTOCOL_VERSION) in text
     assert info.value.code is ErrorCode.VERSION_MISMATCH
 
 
@@ -198,7 +221,7 @@ def test_frames_are_length_prefixed_msgpack_maps():
     raw = encode_message(Claim(), 9)
     body = raw[4:]
     assert raw == frame_body(body)
-    assert msgpack.unpackb(body) == {"type": "claim", "id": 9, "data_port": None}
+    assert msgpack.unpackb(body) == {"type": "claim", "id": 9, "data_port": None, "mac": None}
 
 
 def test_hello_reply_names_the_device_or_nil():
@@ -216,3 +239,83 @@ def test_hello_reply_names_the_device_or_nil():
         HelloReply(device=5)  # type: ignore[arg-type]
     body = msgpack.unpackb(encode_message(HelloReply(device="planar3"), 2)[4:])
     assert body["device"] == "planar3"
+
+
+# ---- authenticated ownership: nonce, MAC, secret ------------------------------------------
+
+
+def test_claim_mac_is_hmac_sha256_of_the_nonce_bytes_as_lowercase_hex():
+    # RFC 4231, test case 2: key "Jefe", data "what do ya want for nothing?"
+    nonce = b"what do ya want for nothing?".hex()
+    want = "5bdcc146bf60754e6a042426089575c75a003f089d2739839dec58b964ec3843"
+    assert claim_mac(b"Jefe", nonce) == want
+    # and the docs' construction, written out with the standard library
+    nonce = new_nonce()
+    assert len(nonce) == 32 and set(nonce) <= set("0123456789abcdef")
+    expected = hmac.new(b"s3cret", bytes.fromhex(nonce), hashlib.sha256).hexdigest()
+    assert claim_mac(b"s3cret", nonce) == expected
+    assert mac_matches(b"s3cret", nonce, expected)
+    for wrong in (expected.upper(), expected[:-1], "", None, 5, "\udcff" * 64, "é" * 64):
+        assert not mac_matches(b"s3cret", nonce, wrong)
+    assert not mac_matches(b"other", nonce, expected)
+    assert new_nonce() != new_nonce()  # fresh every time
+
+
+def test_hello_reply_nonce_is_nil_or_32_lowercase_hex_digits():
+    base = {"type": "hello_reply", "id": 1, "version": [1, 1], "box": "das"}
+    assert decode_body(msgpack.packb(base)).message.nonce is None
+    nonce = new_nonce()
+    assert decode_body(msgpack.packb({**base, "nonce": nonce})).message.nonce == nonce
+    for bad in ("", "ab", nonce.upper(), nonce + "00", "zz" * 16, 5, b"x" * 16, [nonce]):
+        with pytest.raises(RemoteProtocolError, match="nonce") as info:
+            decode_body(msgpack.packb({**base, "nonce": bad}, use_bin_type=True))
+        assert info.value.code in (ErrorCode.BAD_VALUE, ErrorCode.BAD_MESSAGE)
+
+
+def test_claim_mac_field_is_nil_or_text_of_any_content():
+    """The box, not the decoder, judges the MAC: any text reaches it (and is refused there
+    with NOT_AUTHORIZED unless it is right); anything but text or nil is a bad message."""
+    for mac in ("", "zz", "ab" * 32, "x" * 1000):
+        assert decode_body(msgpack.packb({"type": "claim", "id": 1, "mac": mac})).message.mac == mac
+    for bad in (5, True, ["ab"], {"m": 1}):
+        with pytest.raises(RemoteProtocolError, match="mac"):
+            decode_body(msgpack.packb({"type": "claim", "id": 1, "mac": bad}))
+    with pytest.raises(LocalProtocolError, match="mac"):
+        Claim(mac=b"ab")  # type: ignore[arg-type]
+
+
+def test_secrets_are_bytes_with_surrounding_whitespace_stripped():
+    assert normalise_secret(b"  lab key\n") == b"lab key"
+    assert normalise_secret("clé\t") == "clé".encode()
+    assert normalise_secret(bytearray(b"k")) == b"k"
+    for bad, words in [(b"", "empty"), (" \n\t", "empty"), (b"x" * 4097, "longer"), (5, "bytes")]:
+        with pytest.raises(ConfigurationError, match=words):
+            normalise_secret(bad)  # type: ignore[arg-type]
+
+
+def test_secret_file_contents_and_permissions():
+    reg = stat.S_IFREG
+    assert secret_from_file_contents(b"k3y\n", reg | 0o600, "f") == b"k3y"
+    assert secret_from_file_contents(b"k3y", reg | 0o640, "f") == b"k3y"  # group may read
+    for data, mode, words in [
+        (b"k", reg | 0o644, "readable or writable by other users (mode 0644): chmod o-rw f"),
+        (b"k", reg | 0o602, "readable or writable by other users"),
+        (b"\n", reg | 0o600, "secret file f is empty"),
+        (b"k", stat.S_IFDIR | 0o700, "secret file f is not a regular file"),
+        (b"k" * 70000, reg | 0o600, "longer than"),
+    ]:
+        with pytest.raises(ConfigurationError, match=words.replace("(", r"\(").replace(")", r"\)")):
+            secret_from_file_contents(data, mode, "f")
+    # where the mode says nothing of other users (Windows), the caller skips that check
+    assert secret_from_file_contents(b"k", reg | 0o666, "f", check_permissions=False) == b"k"
+
+
+def test_an_error_of_id_0_is_the_boxs_reason_for_closing():
+    """``expect_reply`` raises an unsolicited error (id 0) as the peer's error: the box says
+    why it closes (too many connections, idle, a frame too large)."""
+    closing = ErrorReply(ErrorCode.TOO_MANY_CONNECTIONS, "the box has its maximum")
+    with pytest.raises(RemoteError, match="maximum") as info:
+        expect_reply(Hello(), Envelope(0, closing), 1)
+    assert info.value.code is ErrorCode.TOO_MANY_CONNECTIONS
+    with pytest.raises(RemoteProtocolError, match="does not match"):
+        expect_reply(Hello(), Envelope(0, Ack("x")), 1)  # only an error may come unasked
