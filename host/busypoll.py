@@ -6,6 +6,11 @@ avoids).
 ``BusyPollLink`` has the surface of ``host.transport.DataLink`` so that a session can use
 either. The spin runs in a worker thread; the asyncio loop keeps the management connection
 open meanwhile and stays idle.
+
+A fixed-rate run (``core.pacer``) holds each command until its deadline: the spinning thread
+sleeps until ``core.wake_at`` (``stop.wait``, which releases the GIL and ends early on a stop),
+then spins on the clock to ``core.send_at`` and sends; the socket is read again after the send.
+Resends go out on the core's own deadline (the clock is read every 256 empty polls).
 """
 
 from __future__ import annotations
@@ -21,6 +26,7 @@ from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError,
 from protocol.framing import FrameReassembler
 
 clock = time.perf_counter
+INF = float("inf")
 
 
 class BusyPollLink:
@@ -166,6 +172,22 @@ class BusyPollLink:
                         send(out)
             if (until_reply and not core.outstanding) or now >= end:
                 return
+            if core.send_at != INF:  # a fixed-rate run: the command waits for its deadline
+                wait = min(core.wake_at, end) - clock()
+                if wait > 0.0:
+                    if stop is not None:
+                        stop.wait(wait)
+                    else:
+                        time.sleep(wait)
+                due = min(core.send_at, end)
+                now = clock()
+                while now < due:
+                    now = clock()
+                if now >= end or (stop is not None and stop.is_set()):
+                    return
+                out = core.send_due(now)
+                if out is not None:
+                    send(out)
 
     def send_final(self, commands: list[bytes]) -> None:
         if self.sock is None:

@@ -97,6 +97,8 @@ class Controller:
         self._zero_force = (0.0,) * self.position_dim
         self._zero_torques = (0.0,) * self.n_joints
         self.armed = armed
+        #: the box has latched a fault (its samples say so): command zeros until cleared
+        self.box_fault = False
         self.reset()
 
     def reset(self) -> None:
@@ -161,7 +163,7 @@ class Controller:
         pdim = self.position_dim
         if len(force) != pdim:
             return self._zero(f"force has {len(force)} components, the tip moves in {pdim}-D")
-        if not self.armed:
+        if not self.armed or self.box_fault:
             force = self._zero_force
         full_force = force if self._force_pad is None else (*force, *self._force_pad)
         try:
@@ -175,7 +177,7 @@ class Controller:
         after the same direction-keeping limit."""
         if len(torques) != self.n_joints:
             return self._zero(f"{len(torques)} torques given, the device has {self.n_joints}")
-        if not self.armed:
+        if not self.armed or self.box_fault:
             torques = self._zero_torques
         return self._finish(self._zero_force, tuple(torques))
 
@@ -226,10 +228,14 @@ class Controller:
             self._record(self._row(self.force, self.torques))
         return ZERO_VOLTS
 
+    #: the period error (us, signed) of the command this cycle's sample answers, set by the
+    #: lock-step core of a fixed-rate run before each cycle; NaN when free-running
+    period_error_us = NAN
+
     def _row(self, force, tau) -> tuple:
         nan = NAN
         q4 = (*self.q, nan, nan, nan, nan)[:4]
         tip3 = (*self.tip, 0.0, 0.0, 0.0)[:3]
         f3 = (*force, 0.0, 0.0, 0.0)[:3]
         t4 = (*tau, nan, nan, nan, nan)[:4]
-        return (self.t, *self.counts, *q4, *tip3, *f3, *t4, self.rtt_us)
+        return (self.t, *self.counts, *q4, *tip3, *f3, *t4, self.rtt_us, self.period_error_us)

@@ -1,11 +1,19 @@
 """The live dashboard of a run and its plain end-of-run summary.
 
 The control loop publishes a ``LoopSnapshot`` (``host.telemetry``) by swapping a reference; the
-dashboard reads it from rich's own refresh thread (``Live`` with ``auto_refresh``) and never
-touches the hot path. A frame is a ``Frame``: a list of preformatted, styled segments that rich
-writes as they are (no tables, no wrapping, no layout engine), because rendering holds the
-GIL and a slow frame would delay the loop's wake-up. ``python -m host.dashboard`` shows a
-sample frame and what building and rendering one costs.
+dashboard reads it from a refresh thread of its own and never touches the hot path. A frame
+is a ``Frame``: a list of preformatted, styled segments (no tables, no wrapping, no layout
+engine; any rich ``Console`` prints one), which the dashboard writes to the terminal as they
+are, because building and drawing a frame holds the GIL and a slow frame delays the loop's
+wake-up. For the same reason it refreshes ``DEFAULT_REFRESH_HZ`` (10) times a second, and at
+a fixed rate the device's ``snapshot()`` waits for the loop's idle gap just after a command
+left (``host.pacing.wait_for_gap_s``), so that snapshot and frame are done before the loop
+needs the GIL for its next deadline. ``python -m host.dashboard`` shows a sample frame and
+what building and drawing one costs.
+
+A fixed-rate run's line shows the set rate and the period error (the absolute difference
+between the command period and the set one, p50 / p99 / p99.9 / max, in us) with the
+overruns; a free-running loop shows ``free-running`` and dashes there.
 
 Units: positions are shown in mm (SI m inside), forces in N, times in us or s as labelled.
 Torques are joint-side figures, after the transmission (N*m, N for a prismatic joint), each
@@ -20,13 +28,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import threading
 from collections.abc import Callable
 from typing import TYPE_CHECKING
 
 from rich.measure import Measurement
 from rich.segment import Segment
 from rich.style import Style
-from rich.text import Text
 
 from host.telemetry import LoopSnapshot, Percentiles
 from protocol.errors import ConfigurationError
@@ -35,12 +43,13 @@ if TYPE_CHECKING:
     from types import TracebackType
 
     from rich.console import Console, ConsoleOptions, RenderResult
-    from rich.live import Live
 
 #: torque fraction of its limit from which a bar turns "near the limit"
 NEAR_LIMIT = 0.8
 #: torque fraction of its limit counted as "at the limit" (the clamp's own rounding)
 AT_LIMIT = 0.999
+#: frames a second of the live display
+DEFAULT_REFRESH_HZ = 10.0
 #: cells of a torque bar and of the progress bar
 TORQUE_BAR_CELLS = 20
 PROGRESS_BAR_CELLS = 30
@@ -106,11 +115,12 @@ def _label(text: Frame, label: str) -> None:
     text.append(f"{label:<11}", _LABEL)
 
 
-def _percentile_line(text: Frame, label: str, p: Percentiles) -> None:
+def _percentile_line(text: Frame, label: str, p: Percentiles, newline: bool = True) -> None:
     _label(text, label)
     for x in (p.p50, p.p99, p.p999, p.max):
         text.append(_num(x, ".1f", 10), _VALUE)
-    text.append("\n")
+    if newline:
+        text.append("\n")
 
 
 def _count(text: Frame, name: str, n: int, bad_style: Style = _NEAR) -> None:
@@ -239,12 +249,24 @@ def render(snapshot: LoopSnapshot) -> Frame:
     text.append(f"{s.cycles:,}", _VALUE)
     text.append("   elapsed ", _DIM)
     text.append(_duration(s.elapsed_s), _VALUE)
+    rate_set = getattr(s, "rate_set_hz", None)
+    if rate_set is None:
+        text.append("   free-running", _DIM)
+    else:
+        text.append("   set ", _DIM)
+        text.append(f"{rate_set:g} Hz", _VALUE)
     text.append("\n")
 
     text.append(" " * 11 + "".join(h.rjust(10) for h in ("p50", "p99", "p99.9", "max")), _DIM)
     text.append("\n")
     _percentile_line(text, "rtt us", s.rtt_us)
     _percentile_line(text, "period us", s.period_us)
+    _percentile_line(text, "period err", getattr(s, "period_error_us", Percentiles()), False)
+    if rate_set is not None:
+        overruns = getattr(s, "overruns", 0)
+        text.append("  overruns ", _DIM)
+        text.append(f"{overruns}", _NEAR if overruns else _OK)
+    text.append("\n")
 
     _label(text, "link")
     _count(text, "lost", s.lost, _AT)
@@ -325,12 +347,23 @@ def format_summary(snapshot: LoopSnapshot) -> str:
         return "  ".join(parts) or _DASH
 
     run = " / ".join(x for x in (s.device, s.scene, s.transport) if x) or _DASH
+    rate_set = getattr(s, "rate_set_hz", None)
+    if rate_set is None:
+        servo = "period error: free-running (no set rate)"
+    else:
+        servo = (
+            f"period error (us, |period - 1/{rate_set:g} Hz|): "
+            f"{pct(getattr(s, 'period_error_us', Percentiles()))}; "
+            f"overruns {getattr(s, 'overruns', 0)}"
+        )
     lines = [
         f"run: {run}: {s.cycles} cycles in {s.elapsed_s:.2f} s"
         + (f" of {s.duration_s:.2f} s" if s.duration_s else "")
-        + f", {_num(s.rate_hz, '.1f', 0)} Hz",
+        + f", {_num(s.rate_hz, '.1f', 0)} Hz"
+        + ("" if rate_set is None else f" (set {rate_set:g} Hz)"),
         f"round trip (us): {pct(s.rtt_us)}",
         f"period (us): {pct(s.period_us)}",
+        servo,
         f"link: lost {s.lost}, late {s.late}, duplicates {s.duplicates}, "
         f"reordered {s.reordered}, resends {s.resends}",
         f"tip (mm): {vec(s.tip, 1e3)}",
@@ -368,13 +401,22 @@ def format_summary(snapshot: LoopSnapshot) -> str:
 
 
 class Dashboard:
-    """A rich ``Live`` display of ``get_snapshot()`` refreshed ``refresh_hz`` times a second
-    from rich's own thread. Use as a context manager around the run."""
+    """A live display of ``get_snapshot()`` redrawn ``refresh_hz`` times a second from a
+    thread of its own. Use as a context manager around the run. ``console``: where it draws
+    (default the terminal, through a rich ``Console``); a
+    ``Console(file=io.StringIO(), force_terminal=True)`` drives it in full without a terminal.
+    On a console that is not a terminal only the final frame is written, at the end.
+
+    It does not go through rich's ``Live``: each frame's segments are written as they are,
+    with the ANSI codes of each style worked out once, cropped to the console's width, after
+    a cursor move back to the frame's first line. That is a third of the work of a ``Live``
+    refresh, which splits, crops, pads and measures every segment again, all while holding
+    the GIL the control loop's thread is waiting for."""
 
     def __init__(
         self,
         get_snapshot: Callable[[], LoopSnapshot],
-        refresh_hz: float = 25,
+        refresh_hz: float = DEFAULT_REFRESH_HZ,
         console: Console | None = None,
     ) -> None:
         if not refresh_hz > 0:
@@ -382,26 +424,87 @@ class Dashboard:
         self._get_snapshot = get_snapshot
         self.refresh_hz = float(refresh_hz)
         self._console = console
-        self._live: Live | None = None
+        self._out: Console | None = None
+        self._system = None
+        self._codes: dict[Style | None, tuple[str, str]] = {}
+        self._live = False
+        self._height = 0
+        self._done = threading.Event()
+        self._thread: threading.Thread | None = None
 
-    def get_renderable(self) -> Frame | Text:
+    def get_renderable(self) -> Frame:
         """The current frame; a failing ``get_snapshot`` shows its error instead of stopping
         the display."""
         try:
             return render(self._get_snapshot())
         except Exception as exc:  # the display must never take the run down
-            return Text(f"dashboard: cannot read the loop's snapshot: {exc!r}", style=_AT)
+            frame = Frame()
+            frame.append(f"dashboard: cannot read the loop's snapshot: {exc!r}", _AT)
+            return frame
+
+    def _prepare(self, console: Console) -> None:
+        from rich.console import COLOR_SYSTEMS
+
+        self._out = console
+        self._live = console.is_terminal and not console.is_dumb_terminal
+        self._system = COLOR_SYSTEMS.get(console.color_system or "")
+        self._codes = {}
+        self._height = 0
+
+    def _text(self, frame: Frame) -> str:
+        """The frame as terminal text: each segment in its style's codes, lines cropped to
+        the console's width (every glyph of a frame is one cell wide)."""
+        width = self._out.width
+        codes, system = self._codes, self._system
+        out: list[str] = []
+        column = 0
+        for segment in frame._segments:
+            text = segment.text
+            if text == "\n":
+                out.append("\n")
+                column = 0
+                continue
+            room = width - column
+            if room <= 0:
+                continue
+            if len(text) > room:
+                text = text[:room]
+            column += len(text)
+            style = segment.style
+            pair = codes.get(style)
+            if pair is None:
+                pair = codes[style] = _style_codes(style, system)
+            out.append(pair[0] + text + pair[1] if pair[0] else text)
+        out.append("\n")
+        return "".join(out)
+
+    def refresh(self) -> None:
+        """Draw the current frame over the previous one."""
+        text = self._text(self.get_renderable())
+        back = f"\r\x1b[{self._height}A\x1b[J" if self._height and self._live else ""
+        try:
+            self._out.file.write(back + text)
+            self._out.file.flush()
+        except (OSError, ValueError):  # the terminal went away: nothing to draw on
+            return
+        self._height = text.count("\n")
+
+    def _refresh_loop(self) -> None:
+        wait = 1.0 / self.refresh_hz
+        while not self._done.wait(wait):
+            self.refresh()
 
     def __enter__(self) -> Dashboard:
-        from rich.live import Live
+        from rich.console import Console
 
-        self._live = Live(
-            get_renderable=self.get_renderable,
-            console=self._console,
-            auto_refresh=True,
-            refresh_per_second=self.refresh_hz,
-        )
-        self._live.start()
+        self._prepare(self._console if self._console is not None else Console())
+        self._done.clear()
+        if self._live:
+            self._out.show_cursor(False)
+            self._thread = threading.Thread(
+                target=self._refresh_loop, name="hapticnet-dashboard", daemon=True
+            )
+            self._thread.start()
         return self
 
     def __exit__(
@@ -410,9 +513,24 @@ class Dashboard:
         exc: BaseException | None,
         tb: TracebackType | None,
     ) -> None:
-        if self._live is not None:
-            self._live.stop()  # draws the final frame
-            self._live = None
+        if self._out is None:
+            return
+        self._done.set()
+        if self._thread is not None:
+            self._thread.join()
+            self._thread = None
+        self.refresh()  # the final frame
+        if self._live:
+            self._out.show_cursor(True)
+        self._out = None
+
+
+def _style_codes(style: Style | None, system) -> tuple[str, str]:
+    """The codes that open and close ``style`` on a terminal of ``system`` colours."""
+    if style is None or system is None:
+        return "", ""
+    before, _, after = style.render("\x00", color_system=system).partition("\x00")
+    return before, after
 
 
 # ---- measuring a frame (python -m host.dashboard) -----------------------------------------
@@ -432,6 +550,9 @@ def sample_snapshot() -> LoopSnapshot:
         period_us=Percentiles(1000.0, 1003.2, 1010.0, 1500.0),
         lost=3,
         late=2,
+        rate_set_hz=1000.0,
+        overruns=1,
+        period_error_us=Percentiles(1.2, 8.5, 31.0, 1000.4),
         tip=(0.346, 0.050, 0.0213),
         force=(0.0, 0.0, -1.3),
         torques=(0.67, 0.0, -0.957, 9.5),
@@ -443,9 +564,12 @@ def sample_snapshot() -> LoopSnapshot:
     )
 
 
-def measure_render_us(snapshot: LoopSnapshot | None = None, frames: int = 400) -> float:
-    """Median microseconds to build one frame and render it to ANSI text at width 100, the
-    work the refresh thread does per frame short of writing to the terminal."""
+def measure_render_us(
+    snapshot: LoopSnapshot | None = None, frames: int = 400, *, through_rich: bool = False
+) -> float:
+    """Median microseconds to build one frame and turn it into terminal text at width 100,
+    the work the refresh thread does per frame short of writing to the terminal
+    (``through_rich``: printed through a rich ``Console`` instead, for comparison)."""
     import io
     import statistics
     import time
@@ -454,10 +578,15 @@ def measure_render_us(snapshot: LoopSnapshot | None = None, frames: int = 400) -
 
     snapshot = snapshot or sample_snapshot()
     console = Console(file=io.StringIO(), width=100, force_terminal=True, color_system="truecolor")
+    dashboard = Dashboard(lambda: snapshot, console=console)
+    dashboard._prepare(console)
     times = []
     for _ in range(frames):
         t0 = time.perf_counter()
-        console.print(render(snapshot))
+        if through_rich:
+            console.print(render(snapshot))
+        else:
+            dashboard._text(dashboard.get_renderable())
         times.append(time.perf_counter() - t0)
         console.file.seek(0)
         console.file.truncate()
@@ -468,4 +597,7 @@ if __name__ == "__main__":
     from rich.console import Console
 
     Console().print(render(sample_snapshot()))
-    print(f"\nbuild + render one frame: {measure_render_us():.0f} us (median)")
+    print(
+        f"\nbuild + render one frame: {measure_render_us():.0f} us (median; through rich's "
+        f"Console.print: {measure_render_us(through_rich=True):.0f} us)"
+    )

@@ -29,6 +29,7 @@ from host.controller import Controller
 from host.drivers import Driver, make_driver
 from host.link import DEFAULT_MAX_CONSECUTIVE_LOSSES, DEFAULT_RESEND_TIMEOUT_S, LockStepCore
 from host.management_client import ManagementClient
+from host.pacing import Pacer, check_rate, wait_for_gap_s
 from host.rendering.scene import as_scene
 from host.results import DeviceState, Outcome, RunResult
 from host.telemetry import LoopSnapshot
@@ -41,7 +42,7 @@ from protocol.errors import (
     RemoteError,
 )
 from protocol.layouts import CONTROL_BASE_SIZE, SAMPLE_BASE_SIZE, control_layout, sample_layout
-from protocol.management import MODE_LOCKSTEP, HelloReply, Status
+from protocol.management import MODE_LOCKSTEP, HelloReply, Status, normalise_secret
 from runtime.realtime import quiet_gc
 
 #: cycles run with zero force before the stability guard judges the scene at the measured rate
@@ -126,6 +127,7 @@ class HapticDevice:
         resend_timeout_s: float = DEFAULT_RESEND_TIMEOUT_S,
         max_consecutive_losses: int = DEFAULT_MAX_CONSECUTIVE_LOSSES,
         check_device: bool = True,
+        secret: bytes | str | None = None,
     ) -> None:
         self.host, self.port = parse_das(das)
         self.mgmt_port = self.port + 1 if mgmt_port is None else check_port(mgmt_port, "mgmt_port")
@@ -145,6 +147,11 @@ class HapticDevice:
             raise ConfigurationError("max_consecutive_losses must be a positive whole number")
         self.max_consecutive_losses = max_consecutive_losses
         self.check_device = check_device
+        #: the box's shared secret (bytes or str, surrounding whitespace stripped): a claim
+        #: then carries the MAC of the box's nonce; None for a box without one
+        self._secret = None if secret is None else normalise_secret(secret, "secret")
+        if self._secret is not None and self.raw:
+            raise ConfigurationError("a secret needs the management channel: raw mode never claims")
         self.model = resolve_device(device)
         self.torque_limits = self._torque_limits(torque_limit_nm)
         #: per motor (N*m, motor side): the device's, or ``torque_limit_nm`` for every motor
@@ -251,7 +258,7 @@ class HapticDevice:
                 )
                 self.hello = await self.box.hello("host")
                 self._check_device(self.hello)
-                await self.box.claim(data_port=self._driver.local_port)
+                await self.box.claim(data_port=self._driver.local_port, secret=self._secret)
                 await self.box.configure(
                     rx_bytes=self.rx.size, tx_bytes=self.tx.size, mode=MODE_LOCKSTEP
                 )
@@ -365,17 +372,29 @@ class HapticDevice:
         overwrite: bool = False,
         stability: str = "refuse",
         handle_signals: bool = True,
+        rate_hz: float | None = None,
     ) -> RunResult:
         """Run the haptic loop over ``scene`` until ``duration_s`` is over, ``stop()`` is
         called, or (with ``handle_signals``) Ctrl-C / SIGTERM. ``scene``: a ``Scene``, an
         ``Effect``, a list of effects, a scene name or TOML path, or a callable
         ``force(x, v, dt)``. The stability guard runs the loop with zero force for its first
-        cycles, judges the scene at the measured rate, and then renders it (``stability``
-        "warn": render anyway and warn). ``record``: a ``.csv`` or ``.npz`` file written at
-        the end (an existing file only with ``overwrite``). Failures of the box or the link
-        come back as the result's ``outcome`` and ``error``; a bug in a scene re-raises after
-        the box has been sent zeros."""
+        cycles, judges the scene at the loop's rate (the set ``rate_hz`` if there is one and
+        the loop keeps up with it, else the measured rate), and then renders it
+        (``stability`` "warn": render anyway and warn). ``record``: a ``.csv`` or ``.npz``
+        file written at the end (an existing file only with ``overwrite``). Failures of the
+        box or the link come back as the result's ``outcome`` and ``error``; a bug in a scene
+        re-raises after the box has been sent zeros.
+
+        ``rate_hz``: a fixed-rate servo (``host.pacing``): command k leaves at its deadline
+        t0 + k / rate_hz (the loop sleeps until shortly before it, then spins to it). A cycle
+        whose reply comes after the next deadline is an overrun; the loop then skips to the
+        next deadline still in the future and never sends early to catch up. The result
+        reports ``rate_set_hz``, ``overruns`` and the absolute ``period_error_us``
+        percentiles, and a recording the signed ``period_error_us`` of every cycle. None (the
+        default): free-running, each command leaves as soon as the previous reply has been
+        computed."""
         core = self._check_open("run")
+        rate_hz = check_rate(rate_hz)
         if duration_s is not None:
             duration_s = _positive_seconds(duration_s, "duration_s")
         if stability not in ("refuse", "warn"):
@@ -394,6 +413,7 @@ class HapticDevice:
                     "transport": self.transport,
                     "rx_bytes": self.rx.size,
                     "tx_bytes": self.tx.size,
+                    "rate_set_hz": "free-running" if rate_hz is None else f"{rate_hz:g}",
                     "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
                 },
                 overwrite=overwrite,
@@ -401,7 +421,7 @@ class HapticDevice:
         self._running = True
         self._stepping = False
         try:
-            return await _Run(self, core, built_scene, recorder, stability).go(
+            return await _Run(self, core, built_scene, recorder, stability, rate_hz).go(
                 duration_s, handle_signals
             )
         finally:
@@ -490,8 +510,21 @@ class HapticDevice:
 class _Run:
     """One ``HapticDevice.run``: controller, recorder, stability guard, signals, result."""
 
-    def __init__(self, dev: HapticDevice, core: LockStepCore, scene, recorder, stability: str):
+    #: a fixed-rate run is judged at its set rate if its first cycles ran at this share of it
+    GUARD_KEEPS_UP = 0.95
+
+    def __init__(
+        self,
+        dev: HapticDevice,
+        core: LockStepCore,
+        scene,
+        recorder,
+        stability: str,
+        rate_hz: float | None = None,
+    ):
         self.dev = dev
+        #: the set rate of a fixed-rate run; None: free-running
+        self.rate_hz = rate_hz
         self.core = core
         self.scene = scene
         self.recorder = recorder
@@ -508,10 +541,15 @@ class _Run:
         self.refusal: str | None = None
         self.started_s: float | None = None
         self.duration_s: float | None = None
+        #: the thread of the run's event loop (``snapshot`` never waits in it)
+        self._loop_thread: int | None = None
 
     async def go(self, duration_s: float | None, handle_signals: bool) -> RunResult:
+        import threading
+
         dev, core = self.dev, self.core
         self.duration_s = duration_s
+        self._loop_thread = threading.get_ident()
         loop = asyncio.get_running_loop()
         stop = dev._stop = asyncio.Event()
         dev._run = self
@@ -531,9 +569,11 @@ class _Run:
             gc_quiet.enter_context(quiet_gc())
             await dev._clear_latched_fault("before the run")
             self.faults.extend(dev.faults[before:])
-            core.new_run(self.controller)
+            pacer = None if self.rate_hz is None else Pacer(self.rate_hz)
+            core.new_run(self.controller, pacer=pacer)
             self.started_s = time.perf_counter()
             guard = asyncio.create_task(self._stability_guard(stop))
+            recovery = asyncio.create_task(self._fault_recovery())
             try:
                 await dev._driver.run(
                     core,
@@ -543,7 +583,8 @@ class _Run:
                 )
             finally:
                 guard.cancel()
-                await asyncio.gather(guard, return_exceptions=True)
+                recovery.cancel()
+                await asyncio.gather(guard, recovery, return_exceptions=True)
             interrupted = stop.is_set()
         except HapticError as exc:
             error = exc
@@ -571,23 +612,67 @@ class _Run:
             return None
         return None if self.dev._idle_watchdog(status) else status.fault
 
+    async def _fault_recovery(self) -> None:
+        """A fault the box latched mid-run (its samples say FAULT: a watchdog trip while the
+        link was cut, say): the core already commands zeros; once the box has had them, clear
+        the fault over the management channel, and the loop renders again from the next
+        sample (the no-step rule). A raw box leaves its fault on the zero commands alone."""
+        core, box = self.core, self.dev.box
+        if box is None:
+            return
+        while True:
+            await asyncio.sleep(0.002)
+            if not (core.box_faulted and core.fault_zero_commands):
+                continue
+            try:
+                status = await box.status()
+                if status.fault is not None:
+                    await box.clear_fault()
+                    self.faults.append(
+                        _box_fault(status.fault, "latched during the run, cleared after zeros")
+                    )
+            except RemoteError as exc:
+                if exc.code != ErrorCode.CANNOT_CLEAR:
+                    return
+                continue  # the box has not had a zero command yet: try again
+            except (HapticError, OSError):
+                return
+            for _ in range(100):  # until a sample says the fault is gone (or 0.2 s)
+                if not core.box_faulted:
+                    break
+                await asyncio.sleep(0.002)
+
     async def _stability_guard(self, stop: asyncio.Event) -> None:
         from host.rendering.stability import check_stability
 
         core = self.core
         while core.stats.cycles < STABILITY_CHECK_AFTER_CYCLES:
             await asyncio.sleep(0.01)
-        rate = core.stats.rate_hz
+        rate, which = self._guard_rate(core.stats.rate_hz)
         findings = check_stability(self.scene, rate)
         self.warnings.extend(findings.notes)  # effects the guard could not judge
         if findings:
             text = "; ".join(str(f) for f in findings)
             if self.stability == "refuse":
-                self.refusal = f"scene refused at the measured rate of {rate:.0f} Hz: {text}"
+                self.refusal = f"scene refused at {which}: {text}"
                 stop.set()
                 return
-            self.warnings.append(f"at the measured rate of {rate:.0f} Hz: {text}")
+            self.warnings.append(f"at {which}: {text}")
         self.controller.armed = True
+
+    def _guard_rate(self, measured_hz: float) -> tuple[float, str]:
+        """The rate the guard judges the scene at, and how its message names it: the set
+        rate when there is one and the loop kept up with it over the first cycles (within
+        ``GUARD_KEEPS_UP``), else the measured rate (a slower loop is the stricter case)."""
+        rate_set = self.rate_hz
+        if rate_set is None:
+            return measured_hz, f"the measured rate of {measured_hz:.0f} Hz"
+        if measured_hz >= self.GUARD_KEEPS_UP * rate_set:
+            return rate_set, f"the configured rate of {rate_set:g} Hz"
+        return measured_hz, (
+            f"the measured rate of {measured_hz:.0f} Hz (the loop did not keep up with the "
+            f"configured {rate_set:g} Hz)"
+        )
 
     async def _result(self, error: HapticError | None, interrupted: bool, end_fault) -> RunResult:
         core, ctl, dev = self.core, self.controller, self.dev
@@ -645,6 +730,9 @@ class _Run:
             resends=stats.resends,
             max_force_n=ctl.max_force_n,
             max_torque_nm=list(ctl.max_torques),
+            rate_set_hz=core.rate_hz,
+            overruns=core.overruns,
+            period_error_us=stats.period_error().as_dict(),
             faults=self.faults,
             warnings=self.warnings,
             elapsed_s=stats.elapsed_s,
@@ -681,7 +769,18 @@ class _Run:
         return f"no sample received from the box at {dev.address}: " + "; ".join(why)
 
     def snapshot(self) -> LoopSnapshot:
+        """The loop's state now. At a fixed rate, called from another thread than the
+        loop's (the dashboard's), it first waits (at most about a period) for the loop's
+        idle gap just after a command left, so that computing it, and the frame the caller
+        builds from it, do not hold the GIL across the loop's next deadline."""
+        import threading
+
         core, ctl, stats, dev = self.core, self.controller, self.core.stats, self.dev
+        pacer = core.pacer
+        if pacer is not None and dev._running and threading.get_ident() != self._loop_thread:
+            wait = wait_for_gap_s(pacer, time.perf_counter())
+            if 0.0 < wait <= 2.0 * pacer.period_s:
+                time.sleep(wait)
         fault = self.refusal or ctl.last_fault
         if fault is None and core.box_fault_seen and core.last_status & SampleStatus.FAULT:
             fault = "box fault latched (outputs zero)"
@@ -697,6 +796,9 @@ class _Run:
             duplicates=stats.duplicates,
             reordered=stats.reordered,
             resends=stats.resends,
+            rate_set_hz=core.rate_hz,
+            overruns=core.overruns,
+            period_error_us=stats.period_error(live=True),
             tip=tuple(ctl.tip),
             force=tuple(ctl.force),
             torques=tuple(ctl.torques),

@@ -8,11 +8,40 @@ Rules (docs/design.md, "Safety", host side):
   already answered (the reply to a resend, or a stray) and is counted ``late``, not cycled;
 - newest-sample rule, when samples carry ``seq``: equal to the last kept -> ``duplicates``,
   older -> ``reordered``; both dropped;
-- a reply not received ``resend_timeout_s`` after its command: over UDP the last command is
-  sent again (counted ``lost`` and ``resends``); over TCP, which retransmits by itself,
-  nothing is resent; after ``max_consecutive_losses`` timeouts in a row the link is lost
-  (``LinkLostError``);
+- a reply not received within the resend timeout of its command: over UDP the last command
+  is sent again (counted ``resends``, and ``lost`` until shown otherwise); over TCP, which
+  retransmits by itself, nothing is resent. Over UDP the timeout follows the measured round
+  trip (``host.rto.ResendTimeout``, RFC 6298: srtt + 4 rttvar, Karn's rule, doubled on each
+  timeout in a row), bounded to [0.5 ms, ``resend_timeout_s``]; ``resend_timeout_s`` (5 ms)
+  is its upper bound and its value before the first round trip. It adapts when a spurious
+  resend (a reply only delayed) is harmless: when the sizes let a resend be told apart
+  (samples with ``seq``, commands with ``echo_seq``: the box answers with the same sample,
+  the host drops the second copy), or at a fixed rate (the second copy arrives while the next
+  command is held, and is dropped as ``late``). A free-running loop at the base sizes keeps
+  the fixed ``resend_timeout_s``: there a second copy would be taken for the reply to the next
+  command, and two commands would circulate. ``adaptive_resend=False``: always fixed. Over
+  TCP the timeout is ``resend_timeout_s``;
+- late, not lost: a second reply to a command that was resent shows that the first reply
+  was only late: that resend is counted ``late`` instead of ``lost``. The second reply is
+  recognised by its ``seq`` (the box answers a resend with the very sample it sent before),
+  or, without ``seq``, at a fixed rate, by arriving while the next command is held; a
+  free-running loop at the base sizes cannot tell it, and such a resend stays ``lost``;
+- link lost: after ``max_consecutive_losses`` timeouts in a row (``LinkLostError``). Since
+  the timeouts back off to the upper bound within four doublings, a dead link is declared
+  lost between (``max_consecutive_losses`` - 4) and ``max_consecutive_losses`` times
+  ``resend_timeout_s`` after its last reply: 0.19-0.2 s with the defaults (40 and 5 ms),
+  as with the fixed 5 ms timeout before;
+- a sample whose status says FAULT (the box latched one) is answered with all-zero commands
+  until a sample says the fault is cleared (``HapticDevice.run`` clears it over the
+  management channel once the box has had a zero command): leaving a fault never makes a
+  torque step;
 - stopping sends all-zero commands flagged STOPPING.
+
+Fixed rate (``new_run(..., pacer=Pacer(rate_hz))``, ``host.pacing``): a reply is computed
+into the next command at once, but that command is held until its deadline: ``on_sample``
+returns None, ``send_at`` says when it is due and the driver calls ``send_due(now)`` at that
+time (sleeping until ``wake_at``, then spinning). Each command's period error goes to the
+statistics and to the controller's recorded row; overruns are the pacer's.
 
 When the controller's ``cycle`` returns None (a loop the user owns, ``HapticDevice.step``),
 the core sends nothing after a sample; the next command goes out through ``command``.
@@ -23,17 +52,20 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from host.controller import ZERO_VOLTS, Controller
+from host.pacing import Pacer
+from host.rto import RTO_MAX_S, RTO_MIN_S, ResendTimeout
 from host.stats import LinkStats
 from protocol.codes import ControlFlags, SampleStatus
 from protocol.errors import LinkLostError, LocalProtocolError
 from protocol.layouts import PacketLayout
 from protocol.sequence import seq_diff
 
-#: a quarter of the box's default 20 ms watchdog: three commands in a row can be lost and
-#: resent before the box zeroes its outputs
-DEFAULT_RESEND_TIMEOUT_S = 0.005
-#: 40 x 5 ms: the link is declared lost after 0.2 s without a reply
+#: the resend timeout's upper bound: a quarter of the box's default 20 ms watchdog, so that
+#: three commands in a row can be lost and resent before the box zeroes its outputs
+DEFAULT_RESEND_TIMEOUT_S = RTO_MAX_S
+#: about 40 x 5 ms: the link is declared lost 0.19-0.2 s after its last reply
 DEFAULT_MAX_CONSECUTIVE_LOSSES = 40
+INF = float("inf")
 
 
 class LockStepCore:
@@ -50,6 +82,8 @@ class LockStepCore:
         peer: str = "the box",
         clock: Callable[[], float] | None = None,
         resend: bool = True,
+        adaptive_resend: bool = True,
+        min_resend_timeout_s: float = RTO_MIN_S,
     ) -> None:
         if rx.kind != "sample" or tx.kind != "control":
             raise LocalProtocolError("rx must be a sample layout and tx a control layout")
@@ -57,15 +91,33 @@ class LockStepCore:
         self.rx = rx
         self.tx = tx
         self.stats = LinkStats()
+        #: the fixed timeout over TCP (or ``adaptive_resend=False``), else the upper bound
         self.resend_timeout_s = resend_timeout_s
         self.max_consecutive_losses = max_consecutive_losses
         self.peer = peer
         #: resend on a timeout (datagrams); False over TCP, which retransmits by itself
         self.resend = resend
+        self._rto = (
+            ResendTimeout(resend_timeout_s, min_resend_timeout_s)
+            if resend and adaptive_resend
+            else None
+        )
+        #: resends can be told apart: the box sees the echo, the host the sample's seq
+        self._tells_resends = rx.has("seq") and tx.has("echo_seq")
+        #: the adaptive timeout in use; None: fixed at ``resend_timeout_s``
+        self.rto: ResendTimeout | None = self._rto if self._tells_resends else None
+        #: the schedule of a fixed-rate run; None: free-running
+        self.pacer: Pacer | None = None
+        #: when the held command of a fixed-rate run is due (inf: none held)
+        self.send_at = INF
         #: reads the time a command leaves (for the round trip); None: the ``now`` passed in
         self._clock = clock
         self.malformed = 0
         self.box_fault_seen = False
+        #: the latest sample says the box has latched a fault: the core commands zeros
+        #: (``fault_zero_commands`` counts them) until a sample says it is cleared
+        self.box_faulted = False
+        self.fault_zero_commands = 0
         self.last_status = 0
         self._unpack = rx.unpack
         self._pack = tx.pack
@@ -76,9 +128,17 @@ class LockStepCore:
         self._last_seq: int | None = None
         self._outstanding = False
         self._sent_at = 0.0
+        self._deadline = INF
         self._last_command = b""
         self._last_volts = ZERO_VOLTS
+        self._pending: bytes | None = None
         self._consecutive_losses = 0
+        self._streak_from_s = 0.0
+        #: resends of the command in flight (Karn's rule: its reply gives no round trip)
+        self._resent = 0
+        #: copies still to come of the sample ``_copies_seq`` that answered a resent command
+        self._extra_copies = 0
+        self._copies_seq = -1
         self._t0: float | None = None
         self.got_first_sample = False
 
@@ -98,20 +158,26 @@ class LockStepCore:
 
     def _send(self, data: bytes, now: float) -> bytes:
         self._outstanding = True
-        self._sent_at = now if self._clock is None else self._clock()
+        sent = self._sent_at = now if self._clock is None else self._clock()
+        rto = self.rto
+        self._deadline = sent + (self.resend_timeout_s if rto is None else rto.timeout_s)
+        self._resent = 0
         self._last_command = data
         return data
 
     # ---- the loop -----------------------------------------------------------------------
 
     def start(self, now: float) -> bytes:
-        """The all-zero command that starts the loop."""
+        """The all-zero command that starts the loop (deadline 0 of a fixed-rate run)."""
         if self._t0 is None:
             self._t0 = now
+        if self.pacer is not None:
+            self.pacer.start(now)
         return self._send(self._command(ZERO_VOLTS, now), now)
 
     def on_sample(self, data: bytes, now: float) -> bytes | None:
-        """A datagram or frame from the box: the next command to send, or None."""
+        """A datagram or frame from the box: the next command to send, or None (nothing to
+        send, or, at a fixed rate, a command held until ``send_at``)."""
         if len(data) != self._rx_size:
             self.malformed += 1
             return None
@@ -122,11 +188,16 @@ class LockStepCore:
             last = self._last_seq
             if last is not None:
                 d = seq_diff(seq, last)
-                if d == 0:
-                    stats.duplicates += 1
-                    return None
-                if d < 0:
-                    stats.reordered += 1
+                if d <= 0:
+                    if self._extra_copies and seq == self._copies_seq:
+                        # the box's copy for a resend: the first reply was late, not lost
+                        self._extra_copies -= 1
+                        stats.lost -= 1
+                        stats.late += 1
+                    elif d == 0:
+                        stats.duplicates += 1
+                    else:
+                        stats.reordered += 1
                     return None
             if not self._outstanding:
                 stats.late += 1
@@ -135,22 +206,75 @@ class LockStepCore:
             self._last_seq = seq
         elif not self._outstanding:
             stats.late += 1
+            if self._extra_copies:  # at a fixed rate, the copy for a resend during the hold
+                self._extra_copies -= 1
+                stats.lost -= 1
             return None
+        faulted = False
         if self._has_status:
             status = values[6]
             self.last_status = status
             if status & SampleStatus.FAULT:
-                self.box_fault_seen = True
+                self.box_fault_seen = faulted = True
+        self.box_faulted = faulted
         self._outstanding = False
         self._consecutive_losses = 0
         self.got_first_sample = True
         rtt = now - self._sent_at
+        resent = self._resent
+        if resent:
+            self._extra_copies = resent
+            self._copies_seq = values[4] if self._has_seq else -1
+        elif self.rto is not None:
+            self.rto.on_reply(rtt)  # Karn's rule: only a command sent once gives a sample
         stats.on_cycle(now, rtt)
-        volts = self.controller.cycle(values[0:4], now, rtt * 1e6)
+        controller = self.controller
+        if faulted or controller.box_fault:
+            # the no-step rule, host side: zeros until the box's fault is cleared
+            controller.box_fault = faulted
+            self.fault_zero_commands += faulted
+        volts = controller.cycle(values[0:4], now, rtt * 1e6)
         if volts is None:  # the user's loop decides the next command
             return None
         self._last_volts = volts
-        return self._send(self._command(volts, now), now)
+        pacer = self.pacer
+        if pacer is None:
+            return self._send(self._command(volts, now), now)
+        self._pending = self._command(volts, now)
+        self.send_at = pacer.on_reply(now)
+        return None
+
+    def send_due(self, now: float) -> bytes | None:
+        """The held command of a fixed-rate run, once ``now`` has reached ``send_at`` (None
+        before, or when none is held); its period error is counted."""
+        data = self._pending
+        if data is None or now < self.send_at:
+            return None
+        self._pending = None
+        self.send_at = INF
+        error = self.pacer.on_send(now)
+        self.stats.on_period_error(error)
+        self.controller.period_error_us = error * 1e6
+        return self._send(data, now)
+
+    @property
+    def wake_at(self) -> float:
+        """When a driver waiting for ``send_at`` stops sleeping and spins (inf: nothing
+        held)."""
+        pacer = self.pacer
+        if pacer is None or self._pending is None:
+            return INF
+        return self.send_at - pacer.spin_s
+
+    @property
+    def rate_hz(self) -> float | None:
+        """The set rate of a fixed-rate run; None: free-running."""
+        return None if self.pacer is None else self.pacer.rate_hz
+
+    @property
+    def overruns(self) -> int:
+        """Cycles of a fixed-rate run whose reply came after the next deadline."""
+        return 0 if self.pacer is None else self.pacer.overruns
 
     def command(self, volts, now: float) -> bytes:
         """The command carrying ``volts``, to send now (a loop the user owns); its reply is
@@ -158,17 +282,26 @@ class LockStepCore:
         self._last_volts = volts
         return self._send(self._command(volts, now), now)
 
-    def new_run(self, controller: Controller) -> None:
-        """Start counting a new run with ``controller`` on the same link: fresh statistics,
-        while the sequence state carries on (the box tells a new command from a resend by
-        the sample sequence number it echoes)."""
+    def new_run(self, controller: Controller, *, pacer: Pacer | None = None) -> None:
+        """Start counting a new run with ``controller`` on the same link (``pacer``: at a
+        fixed rate): fresh statistics, while the sequence state and the round-trip estimate
+        carry on (the box tells a new command from a resend by the sample sequence number it
+        echoes)."""
         self.controller = controller
+        self.pacer = pacer
+        self.rto = self._rto if self._tells_resends or pacer is not None else None
         self.stats = LinkStats()
         self.malformed = 0
         self.box_fault_seen = False
+        self.box_faulted = False
+        self.fault_zero_commands = 0
         self.got_first_sample = False
         self._outstanding = False
+        self._pending = None
+        self.send_at = INF
         self._consecutive_losses = 0
+        self._resent = 0
+        self._extra_copies = 0
 
     @property
     def outstanding(self) -> bool:
@@ -176,17 +309,24 @@ class LockStepCore:
         return self._outstanding
 
     @property
+    def timeout_s(self) -> float:
+        """The resend timeout now (adaptive over UDP, fixed over TCP)."""
+        return self.resend_timeout_s if self.rto is None else self.rto.timeout_s
+
+    @property
     def deadline(self) -> float:
         """When ``on_timeout`` is due if no sample arrives."""
-        return self._sent_at + self.resend_timeout_s if self._outstanding else float("inf")
+        return self._deadline if self._outstanding else INF
 
     def on_timeout(self, now: float) -> bytes | None:
         """Called at or after ``deadline``: the command to resend, or raises LinkLostError."""
-        if not self._outstanding or now < self.deadline:
+        if not self._outstanding or now < self._deadline:
             return None
+        if self._consecutive_losses == 0:
+            self._streak_from_s = self._sent_at
         self._consecutive_losses += 1
         if self._consecutive_losses >= self.max_consecutive_losses:
-            waited = self._consecutive_losses * self.resend_timeout_s
+            waited = now - self._streak_from_s
             what = "consecutive commands" if self.resend else "timeouts in a row"
             raise LinkLostError(
                 f"link lost: no reply from {self.peer} to {self._consecutive_losses} "
@@ -194,15 +334,23 @@ class LockStepCore:
             )
         if not self.resend:  # a stream transport retransmits by itself: just keep waiting
             self._sent_at = now
+            self._deadline = now + self.resend_timeout_s
             return None
+        if self.rto is not None:
+            self.rto.on_timeout()
         self.stats.lost += 1
         self.stats.resends += 1
         data = self._last_command
         if self._n_tx >= 7:  # mark the resend in the flags field
             data = self._command(self._last_volts, now, ControlFlags.RESEND)
-        return self._send(data, now)
+        resent = self._resent + 1
+        out = self._send(data, now)
+        self._resent = resent
+        return out
 
     def stop_commands(self, now: float, count: int = 3) -> list[bytes]:
         """All-zero commands that end the run (flagged STOPPING where the size has flags)."""
         self._outstanding = False
+        self._pending = None
+        self.send_at = INF
         return [self._command(ZERO_VOLTS, now, ControlFlags.STOPPING) for _ in range(count)]

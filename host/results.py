@@ -38,7 +38,12 @@ def _round(x: float | None, digits: int = 1) -> float | None:
 @dataclass(slots=True)
 class RunResult:
     """What a run measured. Rates in Hz, times in us where the key says so, forces in N,
-    torques in N*m (N for a prismatic joint, joint side)."""
+    torques in N*m (N for a prismatic joint, joint side).
+
+    A fixed-rate run (``run(rate_hz=...)``) also has ``rate_set_hz`` (None when the loop was
+    free-running), ``overruns`` (cycles whose reply came after the next command's deadline)
+    and ``period_error_us``: p50 / p99 / p99.9 / max of the absolute period error, |actual
+    command period - 1 / rate_set_hz|, in us (all None when free-running)."""
 
     transport: str
     rx_bytes: int
@@ -54,6 +59,9 @@ class RunResult:
     resends: int
     max_force_n: float
     max_torque_nm: list[float]
+    rate_set_hz: float | None = None
+    overruns: int = 0
+    period_error_us: dict[str, float] = field(default_factory=dict)
     faults: list[dict[str, Any]] = field(default_factory=list)
     warnings: list[str] = field(default_factory=list)
     elapsed_s: float = 0.0
@@ -73,8 +81,13 @@ class RunResult:
             "tx_bytes": self.tx_bytes,
             "cycles": self.cycles,
             "rate_hz": _round(self.rate_hz),
+            "rate_set_hz": _round(self.rate_set_hz, 3),
             "rtt_us": {k: _round(v) for k, v in self.rtt_us.items()},
             "period_us": {k: _round(v) for k, v in self.period_us.items()},
+            "period_error_us": {
+                k: _round(self.period_error_us.get(k)) for k in ("p50", "p99", "p999", "max")
+            },
+            "overruns": self.overruns,
             "lost": self.lost,
             "late": self.late,
             "duplicates": self.duplicates,

@@ -46,6 +46,12 @@ class LoopSnapshot:
     duplicates: int = 0
     reordered: int = 0
     resends: int = 0
+    #: the set rate of a fixed-rate run (Hz); None: free-running
+    rate_set_hz: float | None = None
+    #: cycles of a fixed-rate run whose reply came after the next command's deadline
+    overruns: int = 0
+    #: the absolute period error of a fixed-rate run (|command period - 1 / rate_set_hz|)
+    period_error_us: Percentiles = field(default_factory=Percentiles)
     tip: tuple[float, ...] = ()
     force: tuple[float, ...] = ()
     torques: tuple[float, ...] = ()

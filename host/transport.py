@@ -6,6 +6,19 @@ is claimed), ``DataLink.run(core, ...)`` runs the loop until the duration is ove
 event is set, or the link fails; ``DataLink.exchange(core, command)`` sends one command of a
 loop the user owns and returns when its reply has been taken; ``DataLink.send_final(...)``
 sends the stopping commands. ``DataLink`` is the ``asyncio`` driver (``host.drivers``).
+
+Timers: the resend timeout is a loop timer armed when a command leaves and re-armed when it
+fires early (one timer per timeout, not per cycle). Loop timers have a millisecond grain
+(uvloop rounds to whole milliseconds), so this driver resends at the earliest
+``TIMER_GRAIN_S`` after the command left, whatever shorter timeout the core has learnt; the
+busy-poll driver resends on the core's own deadline.
+
+A fixed-rate run (``core.pacer``) holds each command until its deadline: the datagram's
+callback sleeps (``time.sleep``, the GIL released) until ``core.wake_at``, then spins to
+``core.send_at`` and sends; a wait longer than a few timer grains (a rate below ~300 Hz)
+first goes back to the loop on a timer, so that it keeps serving its other tasks. The loop is
+blocked only while it waits for a deadline less than a few milliseconds away, when nothing
+else is due.
 """
 
 from __future__ import annotations
@@ -13,12 +26,18 @@ from __future__ import annotations
 import asyncio
 import socket
 import time
+from asyncio import TimerHandle
 
 from host.link import LockStepCore
 from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
 from protocol.framing import FrameReassembler
 
 clock = time.perf_counter
+#: the event loop's timer grain: no loop timer is armed for less than this (s)
+TIMER_GRAIN_S = 0.001
+#: a wait for a deadline longer than this goes back to the event loop first (s)
+LOOP_WAIT_S = 3 * TIMER_GRAIN_S
+INF = float("inf")
 
 
 def connect_error(kind: str, address: str, exc: OSError, timeout_s: float) -> HapticError:
@@ -79,6 +98,12 @@ class DataLink:
         self._done: asyncio.Future | None = None
         self._send = None
         self._stepping = False
+        self._loop: asyncio.AbstractEventLoop | None = None
+        self._timer: TimerHandle | None = None
+        self._timer_at = INF
+        self._started_s = 0.0
+        self._first_reply_timeout_s = 1.0
+        self._pace_handle: TimerHandle | None = None
 
     @property
     def address(self) -> str:
@@ -120,8 +145,77 @@ class DataLink:
             return
         if out is not None:
             self._send(out)
+            self._arm(core)
+        elif core.send_at != INF:
+            self._pace(core)  # a fixed-rate run: the command waits for its deadline
         elif self._stepping and not core.outstanding:
             self._finish()  # the reply to the user's command has been taken
+
+    def _pace(self, core: LockStepCore) -> None:
+        """Wait for the held command's deadline, then send it (see the module docstring)."""
+        self._pace_handle = None
+        if self._core is not core:
+            return  # the run is over
+        wait = core.wake_at - clock()
+        if wait > LOOP_WAIT_S:
+            self._pace_handle = self._loop.call_later(wait - 2 * TIMER_GRAIN_S, self._pace, core)
+            return
+        if wait > 0.0:
+            time.sleep(wait)
+        due = core.send_at
+        now = clock()
+        while now < due:
+            now = clock()
+        out = core.send_due(now)
+        if out is not None:
+            self._send(out)
+            self._arm(core)
+
+    def _arm(self, core: LockStepCore) -> None:
+        """Make sure a loop timer fires by the core's resend deadline."""
+        due = core.deadline
+        if due == INF or due >= self._timer_at:
+            return  # nothing in flight, or an earlier timer is armed: it re-arms when it fires
+        if self._timer is not None:
+            self._timer.cancel()
+        now = clock()
+        delay = due - now
+        if delay < TIMER_GRAIN_S:
+            delay = TIMER_GRAIN_S
+        self._timer_at = now + delay
+        self._timer = self._loop.call_later(delay, self._on_timer, core)
+
+    def _on_timer(self, core: LockStepCore) -> None:
+        self._timer = None
+        self._timer_at = INF
+        if self._core is not core:
+            return
+        now = clock()
+        if not core.got_first_sample and now - self._started_s > self._first_reply_timeout_s:
+            self._fail(
+                HapticTimeoutError(
+                    f"cannot reach the box at {self.address} over {self.kind}: no reply "
+                    f"within {self._first_reply_timeout_s:g} s (is it running? is the port "
+                    "right?)"
+                )
+            )
+            return
+        if now >= core.deadline:
+            try:
+                out = core.on_timeout(now) if core.got_first_sample else core.start(now)
+            except LinkLostError as exc:
+                self._fail(exc)
+                return
+            if out is not None:
+                self._send(out)
+        self._arm(core)  # until the first reply, the start command is always in flight
+
+    def _cancel_timers(self) -> None:
+        for handle in (self._timer, self._pace_handle):
+            if handle is not None:
+                handle.cancel()
+        self._timer = self._pace_handle = None
+        self._timer_at = INF
 
     def _on_error(self, exc: BaseException) -> None:
         done = self._done
@@ -147,45 +241,50 @@ class DataLink:
     ) -> None:
         """Run the lock-step loop. Returns normally at the end of the duration or when
         ``stop`` is set; raises LinkLostError or HapticError when the link fails."""
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         self._core = core
         self._done = loop.create_future()
         if self.kind == "tcp":
             self.frames = FrameReassembler(core.rx.size)
-        waiters = [asyncio.create_task(self._resend_timer(core, first_reply_timeout_s))]
+        waiters = []
         if duration_s is not None:
             waiters.append(asyncio.create_task(self._end_after(duration_s)))
         if stop is not None:
             waiters.append(asyncio.create_task(self._end_on(stop)))
         try:
-            self._send(core.start(clock()))
+            self._begin(core, core.start(clock()), first_reply_timeout_s)
             await self._done
         finally:
             self._core = None  # the run is over: samples still in flight are not cycles
+            self._cancel_timers()
             for w in waiters:
                 w.cancel()
             await asyncio.gather(*waiters, return_exceptions=True)
+
+    def _begin(self, core: LockStepCore, command: bytes, first_reply_timeout_s: float) -> None:
+        self._started_s = clock()
+        self._first_reply_timeout_s = first_reply_timeout_s
+        self._send(command)
+        self._arm(core)
 
     async def exchange(
         self, core: LockStepCore, command: bytes, *, first_reply_timeout_s: float = 1.0
     ) -> None:
         """Send ``command`` (built by ``core.command``) and return once the core has taken
         its reply; resends and the link-loss rule apply while waiting."""
-        loop = asyncio.get_running_loop()
+        loop = self._loop = asyncio.get_running_loop()
         self._core = core
         self._done = loop.create_future()
         if self.kind == "tcp" and self.frames is None:
             self.frames = FrameReassembler(core.rx.size)
         self._stepping = True
-        timer = asyncio.create_task(self._resend_timer(core, first_reply_timeout_s))
         try:
-            self._send(command)
+            self._begin(core, command, first_reply_timeout_s)
             await self._done
         finally:
             self._stepping = False
             self._core = None
-            timer.cancel()
-            await asyncio.gather(timer, return_exceptions=True)
+            self._cancel_timers()
 
     def _finish(self) -> None:
         if self._done is not None and not self._done.done():
@@ -198,31 +297,6 @@ class DataLink:
     async def _end_on(self, stop: asyncio.Event) -> None:
         await stop.wait()
         self._finish()
-
-    async def _resend_timer(self, core: LockStepCore, first_reply_timeout_s: float) -> None:
-        start = clock()
-        while True:
-            now = clock()
-            if not core.got_first_sample and now - start > first_reply_timeout_s:
-                self._fail(
-                    HapticTimeoutError(
-                        f"cannot reach the box at {self.address} over {self.kind}: no reply "
-                        f"within {first_reply_timeout_s:g} s (is it running? is the port "
-                        "right?)"
-                    )
-                )
-                return
-            deadline = core.deadline
-            if now >= deadline:
-                try:
-                    out = core.on_timeout(now) if core.got_first_sample else core.start(now)
-                except LinkLostError as exc:
-                    self._fail(exc)
-                    return
-                if out is not None:
-                    self._send(out)
-                continue
-            await asyncio.sleep(min(deadline - now, 0.05) if deadline != float("inf") else 0.05)
 
     def _fail(self, exc: BaseException) -> None:
         if self._done is not None and not self._done.done():

@@ -37,7 +37,9 @@ import numpy as np
 
 from protocol.errors import ConfigurationError
 
-#: columns of a recording, in order (SI units: s, counts, rad or m, m, N, N*m or N, us)
+#: columns of a recording, in order (SI units: s, counts, rad or m, m, N, N*m or N, us, us);
+#: ``period_error_us`` is the signed period error of a fixed-rate run's command (NaN when the
+#: loop is free-running)
 RECORD_COLUMNS: tuple[str, ...] = (
     "t",
     "count0",
@@ -59,6 +61,7 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "tau2",
     "tau3",
     "rtt_us",
+    "period_error_us",
 )
 #: units of each column, for headers and plots
 RECORD_UNITS: dict[str, str] = {
@@ -69,6 +72,7 @@ RECORD_UNITS: dict[str, str] = {
     **{f"force_{a}": "N" for a in "xyz"},
     **{f"tau{i}": "N*m or N" for i in range(4)},
     "rtt_us": "us",
+    "period_error_us": "us",
 }
 #: value of the ``format`` metadata entry written first in every recording
 FORMAT_TAG = "hapticnet-recording 1"

@@ -41,7 +41,9 @@ def test_lost_replies_are_resent_and_duplicates_dropped():
     assert proc.returncode == 0, err
     result = json.loads(out)
     assert relay.dropped > 10 and relay.duplicated > 10
-    assert result["lost"] > 0 and result["resends"] == result["lost"]
+    # a resend whose reply was only late is counted late, not lost, once its copy arrives
+    assert result["lost"] > 0
+    assert result["lost"] <= result["resends"] <= result["lost"] + result["late"]
     assert result["duplicates"] > 0  # the relay's copies and the box's resend replies
     assert result["cycles"] > 500
     assert result["faults"] == []

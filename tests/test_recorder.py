@@ -40,14 +40,15 @@ T0 = 81234.5678
 
 def make_row(i: int, t0: float = T0) -> tuple:
     """A row whose every value is distinct and awkward in decimal (exact round trip needed),
-    in the controller's order: (now, count0..3, q0..3, tip, force, tau0..3, rtt_us)."""
+    in the controller's order: (now, count0..3, q0..3, tip, force, tau0..3, rtt_us,
+    period_error_us)."""
     t = t0 + i * 1e-3
     counts = tuple(float((i * 7 + k) % 65536) for k in range(4))
     q = (0.1 * i / 3, -0.2 * i / 7, math.pi * i / 1e4, float("nan"))
     tip = (0.35 * math.cos(i / 100), 0.05 * math.sin(i / 100), 0.02 + 1e-7 * i)
     force = (0.0, -0.0, -1000.0 * max(0.0, 1e-7 * i))
     tau = (1 / 3, -2 / 7, 1e-12 * i, float("nan"))
-    return (t, *counts, *q, *tip, *force, *tau, 74.25 + i % 13)
+    return (t, *counts, *q, *tip, *force, *tau, 74.25 + i % 13, (i % 7 - 3) * 1.125)
 
 
 def expected_array(rows: list[tuple]) -> np.ndarray:
@@ -68,7 +69,8 @@ def test_the_format_is_defined_once_and_host_telemetry_re_exports_it() -> None:
     assert host.telemetry.RECORD_UNITS is runtime.recording.RECORD_UNITS
     assert RECORD_COLUMNS[:5] == ("t", "count0", "count1", "count2", "count3")
     assert RECORD_COLUMNS[5:9] == ("q0", "q1", "q2", "q3")
-    assert RECORD_COLUMNS[-1] == "rtt_us" and set(RECORD_UNITS) == set(RECORD_COLUMNS)
+    assert RECORD_COLUMNS[-2:] == ("rtt_us", "period_error_us")
+    assert set(RECORD_UNITS) == set(RECORD_COLUMNS) and RECORD_UNITS["period_error_us"] == "us"
 
 
 @pytest.mark.parametrize("suffix", [".csv", ".npz"])
@@ -102,7 +104,8 @@ def test_t_starts_at_zero_and_the_clock_start_is_kept(tmp_path: Path, suffix: st
     assert float(metadata[T0_KEY]) == rows[0][0]  # exact: repr round-trips
     assert metadata["started"] == "2024-01-01T00:00:00+00:00"
     # the rest of the row is untouched, in the controller's order
-    assert columns["count0"][1] == rows[1][1] and columns["rtt_us"][4] == rows[4][-1]
+    assert columns["count0"][1] == rows[1][1] and columns["rtt_us"][4] == rows[4][-2]
+    assert columns["period_error_us"][4] == rows[4][-1]
     assert columns["q2"][3] == rows[3][7] and columns["tip_z"][2] == rows[2][11]
 
 
@@ -168,13 +171,14 @@ def test_append_does_no_formatting_or_io() -> None:
 
 def test_ints_and_numpy_scalars_are_stored_as_floats(tmp_path: Path) -> None:
     path = tmp_path / "r.csv"
-    row = (np.float64(0.5), 1, 2, 3, 65535, *([np.float32(0.25)] * 14), 80)
+    row = (np.float64(0.5), 1, 2, 3, 65535, *([np.float32(0.25)] * 14), 80, -3)
     with Recorder(path, {}) as rec:
         rec.append(row)
     metadata, columns = read_recording(path)
     assert columns["t"][0] == 0.0 and metadata[T0_KEY] == "0.5"
     assert columns["count3"][0] == 65535.0
     assert columns["tau3"][0] == 0.25 and columns["rtt_us"][0] == 80.0
+    assert columns["period_error_us"][0] == -3.0
 
 
 def test_append_after_close_is_an_error(tmp_path: Path) -> None:
@@ -286,11 +290,11 @@ def test_bad_row_is_reported_with_its_index_at_close(tmp_path: Path) -> None:
     rec = Recorder(path, META)
     rec.append(make_row(0))
     rec.append(make_row(1)[:-1])
-    with pytest.raises(RecordingError, match=r"r\.csv: row 1 has 19 values, expected 20"):
+    with pytest.raises(RecordingError, match=r"r\.csv: row 1 has 20 values, expected 21"):
         rec.close()
     assert not path.exists() and not rec.closed
     rec2 = Recorder(tmp_path / "s.csv", {})
-    rec2.append((*make_row(0)[:-1], "x"))
+    rec2.append((*make_row(0)[:-2], "x", 0.0))
     with pytest.raises(RecordingError, match="row 0 column rtt_us is 'x', not a number"):
         rec2.close()
 

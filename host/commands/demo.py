@@ -10,6 +10,7 @@ import argparse
 import sys
 
 from host.cli import CliError
+from host.commands.common import add_secret_argument, secret_from_args
 from host.commands.run import add_run_arguments, connect_from_args, report, run_device
 from host.testing import EmulatorProcess, EmulatorStartError
 from runtime.aio import run as run_async
@@ -29,6 +30,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         default="none",
         help="the emulator's timing profile: none or netburner-2010 (default %(default)s)",
     )
+    add_secret_argument(p)  # the emulated box is started with the same file
 
 
 def run(args: argparse.Namespace) -> int:
@@ -41,6 +43,8 @@ def run(args: argparse.Namespace) -> int:
         args.profile,
         "--quiet",
     ]
+    if secret_from_args(args) is not None:  # a bad file is refused here, before the box starts
+        emulator_args += ["--secret-file", args.secret_file]
     try:
         emulator = EmulatorProcess(emulator_args).start()
     except EmulatorStartError as exc:
@@ -53,7 +57,8 @@ def run(args: argparse.Namespace) -> int:
         if not args.json:
             print(
                 f"emulated box (device {args.device}, operator {args.operator}) at "
-                f"{emulator.das}; running {args.duration:g} s over {args.transport.upper()}",
+                f"{emulator.das}; running {args.duration:g} s over {args.transport.upper()}"
+                + (f" at {args.rate:g} Hz" if args.rate else ", free-running"),
                 flush=True,
             )
         result = run_async(run_device(dev, args, dashboard=dashboard))

@@ -14,9 +14,16 @@ from pathlib import Path
 import host
 from devices import DEFAULT_DEVICE, available_devices
 from host.cli import CliError
-from host.commands.common import add_das_arguments, mgmt_port, parse_das, timeout_s
+from host.commands.common import (
+    add_das_arguments,
+    mgmt_port,
+    parse_das,
+    secret_from_args,
+    timeout_s,
+)
 from host.device import HapticDevice
 from host.drivers import available_drivers
+from host.pacing import check_rate
 from host.results import RunResult
 from runtime.aio import run as run_async
 from runtime.options import add_packet_size_arguments
@@ -58,6 +65,15 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
         help="stop after S seconds (default: run until Ctrl-C)"
         if default_duration_s is None
         else "stop after S seconds (default %(default)g; Ctrl-C stops earlier)",
+    )
+    p.add_argument(
+        "--rate",
+        type=float,
+        default=None,
+        metavar="HZ",
+        help="fixed servo rate, at least 50: command k leaves at t0 + k/HZ; a late reply is an "
+        "overrun and the loop skips to the next deadline (default: free-running, each command "
+        "as soon as the reply is computed)",
     )
     add_packet_size_arguments(
         p,
@@ -118,6 +134,7 @@ def connect_from_args(args: argparse.Namespace, das: str | None = None) -> Hapti
     parse_das(args.das if das is None else das)  # the --das wording for a bad address
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError("--duration must be a positive number of seconds")
+    check_rate(args.rate, "--rate")  # refused before any connection
     if args.torque_limit is not None and not (
         math.isfinite(args.torque_limit) and args.torque_limit > 0
     ):
@@ -133,6 +150,7 @@ def connect_from_args(args: argparse.Namespace, das: str | None = None) -> Hapti
         mgmt_port=mgmt_port(args),
         torque_limit_nm=args.torque_limit,
         connect_timeout_s=timeout_s(args),
+        secret=secret_from_args(args),
     )
 
 
@@ -149,6 +167,7 @@ async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: 
             record=args.record,
             overwrite=args.force,
             stability=args.stability,
+            rate_hz=args.rate,
         )
         if not dashboard:
             return await run
