@@ -22,6 +22,9 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "emulator": ("bench.emulator", "us per handled command beside a bare socket echo"),
     "loop": ("bench.loop", "the whole closed loop beside a raw ping-pong"),
     "sweep": ("bench.sweep", "payload sweep reproducing the SPBS paper's Tables 2 and 3"),
+    "jitter": ("bench.jitter", "fixed-rate servo period error with and without the dashboard"),
+    "soak": ("bench.soak", "the full-rate loop for minutes: memory slope and counters"),
+    "loss": ("bench.loss", "loop rate at each kernel packet-loss level, in network namespaces"),
 }
 
 

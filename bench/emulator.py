@@ -1,9 +1,13 @@
 """Emulator cost: microseconds per handled command (decode, firmware rules, DAC/amplifier,
 plant step, encode) with the real SPBS board and the wall-push operator, beside a bare UDP
 socket echo (recv + send on loopback, in one thread) measured in the same run, and the
-two together: the echo with the firmware in it. The servers reply first and advance the
-simulated mechanism after the reply has left, so the "critical path" column is what the
-loop waits for; "plant inline" is the whole cost when the plant is advanced first.
+two together: the echo with the firmware in it. The servers reply first and do the rest
+after the reply has left (``BoxFirmware.after_reply``: apply the command to the DAC and the
+amplifiers, advance the simulated mechanism, convert the next sample's ADC reading), so the
+"critical path" column, receive to reply, is what the loop waits for (goal: at most 1.5x
+the bare echo); "plant inline" is the whole cost when everything is done before the reply.
+"echo + critical path" is the socket round trip with the critical path in it and the rest
+done after the client has its reply; "echo + firmware" has everything in it.
 
 The plant advances by the time between commands, so its share grows as the rate falls; the
 rows give it at 1 kHz (the SPBS paper's rate) and 10 kHz.
@@ -22,6 +26,9 @@ from bench.timing import known_device, positive_int, report_console
 from das_emulator.board import Board
 from das_emulator.firmware import BoxFirmware, FirmwareConfig
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
+
+#: the box's critical path (receive to reply) at most this many bare echoes
+GOAL_CRITICAL_PER_ECHO = 1.5
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -43,9 +50,9 @@ def _firmware(device: str, rx: int, tx: int) -> BoxFirmware:
 
 
 def handle_us(device: str, rx: int, tx: int, rate_hz: float, n: int) -> tuple[float, float]:
-    """Pure path, one command per simulated period: (us per command with the plant advanced
-    before the reply, us on the critical path when the plant catches up after the reply as
-    the servers do)."""
+    """Pure path, one command per simulated period: (us per command with everything done
+    before the reply, us on the critical path when the rest follows the reply as the servers
+    do it)."""
     layout, sample = CONTROL_LAYOUTS[tx], SAMPLE_LAYOUTS[rx]
     volts = (0.1, -0.1, 0.05, 0.0)
     peer = ("127.0.0.1", 40000)
@@ -54,7 +61,7 @@ def handle_us(device: str, rx: int, tx: int, rate_hz: float, n: int) -> tuple[fl
     for defer in (False, True):
         fw = _firmware(device, rx, tx)
         fw.defer_plant = defer
-        handle, advance = fw.handle_command, fw.board.advance
+        handle, after = fw.handle_command, fw.after_reply
         clock = time.perf_counter
         critical = 0.0
         echo = 0
@@ -65,7 +72,8 @@ def handle_us(device: str, rx: int, tx: int, rate_hz: float, n: int) -> tuple[fl
             reply = handle(data, peer, "udp", i * dt)
             if i >= 200:
                 critical += clock() - t0
-            advance(i * dt)  # a no-op unless deferred: the catch-up, off the critical path
+            if defer:
+                after(i * dt)  # what the servers do once the reply has left
             if sample.has("seq"):
                 echo = sample.unpack(reply.data)[4]
         assert fw.counters.duplicate == 0 and fw.counters.late == 0
@@ -73,10 +81,12 @@ def handle_us(device: str, rx: int, tx: int, rate_hz: float, n: int) -> tuple[fl
     return out[0], out[1]
 
 
-def echo_us(rx: int, tx: int, n: int, firmware: BoxFirmware | None = None) -> float:
+def echo_us(rx: int, tx: int, n: int, firmware: BoxFirmware | None = None) -> tuple[float, float]:
     """Loopback UDP in one thread: client send, server recv (+ firmware) + send, client recv.
     The client echoes each sample's seq (from a table built beforehand, so that the client's
-    share is the same with and without the firmware)."""
+    share is the same with and without the firmware). Returns (us per round trip, send to
+    reply, the firmware's critical path in it; us per command, everything included): the
+    firmware's work after the reply is done once the client has its reply."""
     server = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     server.bind(("127.0.0.1", 0))
     client = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
@@ -91,22 +101,27 @@ def echo_us(rx: int, tx: int, n: int, firmware: BoxFirmware | None = None) -> fl
     clock = time.perf_counter
     t_start = clock()
     echo = 0
+    waited = 0.0
     try:
         t0 = clock()
         for _ in range(n):
+            t_send = clock()
             client.send(requests[echo])
             data, addr = server.recvfrom(2048)
             if firmware is not None:
                 now = clock() - t_start
                 out = firmware.handle_command(data, addr, "udp", now)
                 server.sendto(out.data, addr)
-                firmware.board.advance(now)  # the servers' catch-up, after the reply
+                got = client.recv(2048)
+                waited += clock() - t_send
+                firmware.after_reply(clock() - t_start)  # the servers' work after the reply
             else:
                 server.sendto(reply, addr)
-            got = client.recv(2048)
+                got = client.recv(2048)
+                waited += clock() - t_send
             if with_seq:
                 echo = int.from_bytes(got[seq_at : seq_at + 2], "big")
-        return (clock() - t0) / n * 1e6
+        return waited / n * 1e6, (clock() - t0) / n * 1e6
     finally:
         server.close()
         client.close()
@@ -115,11 +130,11 @@ def echo_us(rx: int, tx: int, n: int, firmware: BoxFirmware | None = None) -> fl
 def measure(device: str, n: int) -> list[dict]:
     rows = []
     for rx, tx in ((8, 16), (24, 24)):
-        bare = echo_us(rx, tx, n)
+        bare, _ = echo_us(rx, tx, n)
         fw = _firmware(device, rx, tx)
         fw.defer_plant = True
-        with_fw = echo_us(rx, tx, n, fw)
-        bare2 = echo_us(rx, tx, n)  # again, to bracket the machine's drift
+        with_critical, with_fw = echo_us(rx, tx, n, fw)
+        bare2, _ = echo_us(rx, tx, n)  # again, to bracket the machine's drift
         bare = min(bare, bare2)
         for rate in (1000.0, 10000.0):
             inline, critical = handle_us(device, rx, tx, rate, n)
@@ -131,7 +146,10 @@ def measure(device: str, n: int) -> list[dict]:
                     "handle_us": inline,
                     "critical_us": critical,
                     "bare_echo_us": bare,
+                    "echo_with_critical_path_us": with_critical,
                     "echo_with_firmware_us": with_fw,
+                    "critical_per_echo": critical / bare if bare else None,
+                    "goal_critical_per_echo": GOAL_CRITICAL_PER_ECHO,
                 }
             )
     return rows
@@ -145,17 +163,22 @@ def run(args: argparse.Namespace) -> int:
         return 0
     t = Table(title=f"emulator ({args.device}, wall-push): us per command, same run")
     for col in ("rx/tx B", "period", "handle, plant inline us", "critical path us",
-                "bare UDP echo us", "echo + firmware us", "critical / echo"):  # fmt: skip
+                "bare UDP echo us", "echo + critical path us", "echo + firmware us",
+                "critical / echo", "goal"):  # fmt: skip
         t.add_column(col, justify="right")
     for r in rows:
+        ratio = r["critical_per_echo"]
+        ok = ratio is not None and ratio <= r["goal_critical_per_echo"]
         t.add_row(
             f"{r['rx']}/{r['tx']}",
             f"{1e3 / r['rate_hz']:g} ms",
             f"{r['handle_us']:.1f}",
             f"{r['critical_us']:.1f}",
             f"{r['bare_echo_us']:.1f}",
+            f"{r['echo_with_critical_path_us']:.1f}",
             f"{r['echo_with_firmware_us']:.1f}",
-            f"{r['critical_us'] / r['bare_echo_us']:.2f}x",
+            f"[{'green' if ok else 'red'}]{ratio:.2f}x[/]" if ratio is not None else "-",
+            f"<= {r['goal_critical_per_echo']}x",
         )
     report_console().print(t)
     return 0

@@ -5,6 +5,8 @@ same sizes on this machine, measured in the same run as the framework (docs/desi
 ``python -m bench.pingpong serve --transport udp|tcp [--busy-poll]`` is the echo server; it
 prints ``listening PORT`` and answers every packet with one of ``--reply-bytes``.
 ``ping(...)`` is the client: a blocking (or busy-polling) loop for a given duration.
+``measure(..., placement=...)`` runs the client on the host's CPU and the echo server on the
+box's, as the closed loop runs the host and the emulator (``bench.timing.Placement``).
 """
 
 from __future__ import annotations
@@ -16,7 +18,7 @@ import sys
 import time
 from dataclasses import dataclass
 
-from bench.timing import positive_int
+from bench.timing import Placement, host_placed, pin, positive_int
 from protocol.errors import HapticError
 from protocol.framing import FrameReassembler
 
@@ -74,9 +76,16 @@ def _serve(transport: str, busy_poll: bool, request_bytes: int, reply_bytes: int
 
 class EchoServer:
     """The echo server as a subprocess (so that the ping-pong crosses processes, like the
-    closed loop)."""
+    closed loop), on CPU ``cpu`` if given."""
 
-    def __init__(self, transport: str, busy_poll: bool, request_bytes: int, reply_bytes: int):
+    def __init__(
+        self,
+        transport: str,
+        busy_poll: bool,
+        request_bytes: int,
+        reply_bytes: int,
+        cpu: int | None = None,
+    ):
         self.transport = transport
         cmd = [
             sys.executable, "-m", "bench.pingpong", "serve",
@@ -87,6 +96,12 @@ class EchoServer:
         if busy_poll:
             cmd.append("--busy-poll")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
+        if cpu is not None:
+            try:
+                pin(self.proc.pid, cpu)  # one thread, pinned before it serves anything
+            except HapticError:
+                self.close()
+                raise
         line = self.proc.stdout.readline()
         if not line.startswith("listening "):
             self.close()
@@ -167,10 +182,20 @@ def _recv_exactly(recv, size: int, transport: str) -> None:
 
 
 def measure(
-    transport: str, rx_bytes: int, tx_bytes: int, duration_s: float, busy_poll: bool = False
+    transport: str,
+    rx_bytes: int,
+    tx_bytes: int,
+    duration_s: float,
+    busy_poll: bool = False,
+    placement: Placement | None = None,
 ) -> PingResult:
-    """Start an echo server subprocess and ping it."""
-    with EchoServer(transport, busy_poll, tx_bytes, rx_bytes) as server:
+    """Start an echo server subprocess and ping it; with ``placement``, the server runs on the
+    box's CPU and this process (the client) on the host's."""
+    box_cpu = None if placement is None else placement.box
+    with (
+        host_placed(placement),
+        EchoServer(transport, busy_poll, tx_bytes, rx_bytes, box_cpu) as server,
+    ):
         return ping(transport, server.port, rx_bytes, tx_bytes, duration_s, busy_poll)
 
 

@@ -11,6 +11,12 @@ rate against payload with the paper's points.
 With ``--profile netburner-2010`` the emulator paces its replies to the line fitted to the
 paper's Tables 2 and 3 (``das_emulator.profiles``), so the sweep should reproduce the paper's
 Linux UDP and TCP columns: this checks that the harness measures what the box does.
+
+Like with like (docs/design.md, "Performance"): the host side (this process, and the
+ping-pong's client) runs on one CPU and the box side (the emulator, and the ping-pong's echo
+server) on another (``--cpus HOST,BOX``, default 0,1); each trial (a fresh emulator) is
+followed by its baseline run, A B A B ..., and "/ raw" is the median of the trials' ratios,
+with their spread (min..max).
 """
 
 from __future__ import annotations
@@ -29,7 +35,16 @@ from rich.table import Table
 
 from bench.loop import run_wall
 from bench.pingpong import measure as ping_measure
-from bench.timing import comma_choices, positive_float, positive_int
+from bench.timing import (
+    Placement,
+    add_cpus_argument,
+    comma_choices,
+    host_placed,
+    paired_ratios,
+    pin,
+    positive_float,
+    positive_int,
+)
 from das_emulator.profiles import PROFILES, TABLE2_TCP_WINXP_HZ, TABLE3_UDP_LINUX_HZ
 from host.drivers import DRIVERS
 from host.testing import EmulatorProcess
@@ -94,7 +109,14 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="paper (Table 3 over UDP, Table 2 over TCP; default) or RX:TX,...",
     )
     p.add_argument(
-        "--trials", type=positive_int, default=3, help="trials per row (the SPBS paper: 10)"
+        "--repeat",
+        "--trials",
+        dest="trials",
+        type=positive_int,
+        default=3,
+        metavar="N",
+        help="trials per row, each followed by its baseline run (the SPBS paper: 10 trials; "
+        "default %(default)s)",
     )
     p.add_argument(
         "--duration",
@@ -122,11 +144,21 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="draw rate against payload (needs the plot extra)",
     )
     p.add_argument("--no-baseline", action="store_true", help="skip the raw ping-pong")
+    add_cpus_argument(p)
 
 
-def _trial(emu: EmulatorProcess, transport: str, rx: int, tx: int, args) -> dict:
-    r = run_wall(emu, transport, args.driver, rx, tx, args.duration)
+def _trial(transport: str, rx: int, tx: int, args) -> dict:
+    """One trial against a fresh emulator on the box's CPU."""
+    placement: Placement | None = args.cpus
+    with EmulatorProcess(_emulator_args(args)) as emu:
+        if placement is not None:
+            pin(emu.proc.pid, placement.box)
+        r = run_wall(emu, transport, args.driver, rx, tx, args.duration)
     return {"rate_hz": r.rate_hz, "rtt_us": r.rtt_us, "lost": r.lost}
+
+
+def _emulator_args(args) -> list[str]:
+    return ["--device", "spbs", "--operator", "wall-push", "--profile", args.profile, "--quiet"]
 
 
 def sweep(args, console: Console) -> list[dict]:
@@ -145,25 +177,27 @@ def sweep(args, console: Console) -> list[dict]:
         TimeElapsedColumn(),
         TimeRemainingColumn(),
     )
-    emulator_args = ["--device", "spbs", "--operator", "wall-push", "--profile", args.profile,
-                     "--quiet"]  # fmt: skip
-    with EmulatorProcess(emulator_args) as emu, Progress(*columns, console=console) as progress:
+    placement: Placement | None = args.cpus
+    busy = args.driver == "busy-poll"
+    with host_placed(placement), Progress(*columns, console=console) as progress:
         task = progress.add_task("sweep", total=len(plan) * args.trials)
         for transport, rx, tx in plan:
-            trials = []
-            for k in range(args.trials):
+            trials, baselines = [], []
+            for k in range(args.trials):  # A B A B ...: each trial, then its baseline
                 progress.update(task, description=f"{transport} {rx}/{tx} trial {k + 1}")
-                trials.append(_trial(emu, transport, rx, tx, args))
+                trials.append(_trial(transport, rx, tx, args))
+                if not args.no_baseline:
+                    progress.update(task, description=f"{transport} {rx}/{tx} raw ping-pong")
+                    baselines.append(
+                        ping_measure(
+                            transport, rx, tx, min(args.duration, 1.0), busy, placement
+                        ).rate_hz
+                    )
                 progress.advance(task)
-            baseline = None
-            if not args.no_baseline:
-                progress.update(task, description=f"{transport} {rx}/{tx} raw ping-pong")
-                baseline = ping_measure(
-                    transport, rx, tx, min(args.duration, 1.0), busy_poll=args.driver == "busy-poll"
-                ).rate_hz
             rates = [t["rate_hz"] for t in trials]
             rate = statistics.fmean(rates)
             paper = PAPER_RATES[transport].get((rx, tx))
+            pairs = paired_ratios(list(zip(rates, baselines, strict=True))) if baselines else {}
             rows.append(
                 {
                     "transport": transport,
@@ -178,18 +212,25 @@ def sweep(args, console: Console) -> list[dict]:
                         "p99": statistics.fmean(t["rtt_us"]["p99"] for t in trials),
                     },
                     "paper_rate_hz": paper,
-                    "baseline_rate_hz": baseline,
-                    "ratio_to_baseline": rate / baseline if baseline else None,
+                    "baseline_rate_hz": statistics.median(baselines) if baselines else None,
+                    "ratio_to_baseline": pairs.get("ratio"),
                     "ratio_to_paper": rate / paper if paper else None,
                     "lost": sum(t["lost"] for t in trials),
+                    "rates_hz": rates,
+                    "baseline_rates_hz": baselines,
+                    "ratio_min": pairs.get("ratio_min"),
+                    "ratio_max": pairs.get("ratio_max"),
+                    "cpus": None if placement is None else placement.as_dict(),
                 }
             )
     return rows
 
 
 def print_report(rows: list[dict], args, console: Console) -> None:
-    title = (f"payload sweep: {args.trials} trial(s) x {args.duration:g} s, profile "
-             f"{args.profile}, driver {args.driver}")  # fmt: skip
+    where = "not pinned" if args.cpus is None else str(args.cpus)
+    title = (f"payload sweep: {args.trials} trial(s) x {args.duration:g} s, each followed by "
+             f"its raw ping-pong, profile {args.profile}, driver {args.driver}, "
+             f"{where}")  # fmt: skip
     t = Table(title=title)
     cols = (
         "transport",
@@ -206,6 +247,7 @@ def print_report(rows: list[dict], args, console: Console) -> None:
         "/ paper",
         "raw Hz",
         "/ raw",
+        "min..max",
     )
     for c in cols:
         t.add_column(c, justify="right")
@@ -219,6 +261,7 @@ def print_report(rows: list[dict], args, console: Console) -> None:
             f"{r['ratio_to_paper']:.3f}" if paper else "-",
             f"{r['baseline_rate_hz']:.0f}" if r["baseline_rate_hz"] else "-",
             f"{r['ratio_to_baseline']:.3f}" if r["ratio_to_baseline"] else "-",
+            f"{r['ratio_min']:.3f}..{r['ratio_max']:.3f}" if r["ratio_to_baseline"] else "-",
         )  # fmt: skip
     console.print(t)
     profile = PROFILES[args.profile]
@@ -231,14 +274,18 @@ def print_report(rows: list[dict], args, console: Console) -> None:
             )
 
 
+#: the keys after JSON_KEYS: the per-trial rates and the spread of the pairs' ratios
+EXTRA_KEYS = ("ratio_to_paper", "lost", "ratio_min", "ratio_max", "rates_hz",
+              "baseline_rates_hz", "cpus")  # fmt: skip
+
+
 def _flat(row: dict) -> dict:
     """One row for JSON: the documented keys, then the extras."""
-    return {k: row[k] for k in JSON_KEYS} | {"ratio_to_paper": row["ratio_to_paper"],
-                                             "lost": row["lost"]}  # fmt: skip
+    return {k: row[k] for k in (*JSON_KEYS, *EXTRA_KEYS)}
 
 
 CSV_COLUMNS = (*JSON_KEYS[:7], "rtt_p50_us", "rtt_p99_us", *JSON_KEYS[8:], "ratio_to_paper",
-               "lost")  # fmt: skip
+               "lost", "ratio_min", "ratio_max")  # fmt: skip
 
 
 def write_outputs(rows: list[dict], args) -> None:
@@ -251,6 +298,8 @@ def write_outputs(rows: list[dict], args) -> None:
             for r in rows:
                 flat = _flat(r)
                 rtt = flat.pop("rtt_us")
+                for key in ("rates_hz", "baseline_rates_hz", "cpus"):  # not one CSV cell each
+                    flat.pop(key)
                 w.writerow(flat | {"rtt_p50_us": rtt["p50"], "rtt_p99_us": rtt["p99"]})
     if args.plot is not None:
         plot(rows, args.plot, args)

@@ -41,6 +41,7 @@ FAMILIES: dict[str, str] = {
     "twin_pantograph": "devices.twin_pantograph:TwinPantograph",
     "hiphad": "devices.hiphad:Hiphad",
     "planar3": "devices.planar3:Planar3R",
+    "null": "devices.null:NullDevice",
 }
 
 DEFAULT_DEVICE = "spbs"

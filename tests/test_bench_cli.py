@@ -5,6 +5,7 @@ here runs a benchmark: in process, the measuring functions are replaced by ones 
 from __future__ import annotations
 
 import argparse
+import os
 import subprocess
 import sys
 from pathlib import Path
@@ -12,7 +13,17 @@ from pathlib import Path
 import pytest
 
 import bench.__main__ as bench_main
-from bench.timing import comma_choices, known_device, positive_float, positive_int
+from bench.timing import (
+    Placement,
+    can_pin,
+    comma_choices,
+    cpu_placement,
+    default_placement,
+    known_device,
+    paired_ratios,
+    positive_float,
+    positive_int,
+)
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -25,6 +36,11 @@ BAD_ARGUMENTS = [
     (["loop", "--tx-bytes", "100"], ["--tx-bytes", "100"]),
     (["loop", "--duration", "0"], ["--duration", "> 0"]),
     (["loop", "--duration", "nan"], ["--duration", "'nan'"]),
+    (["loop", "--repeat", "0"], ["--repeat", ">= 1"]),
+    (["loop", "--device", "warp"], ["--device", "'warp'", "spbs or null"]),
+    (["loop", "--cpus", "0,99999"], ["--cpus", "CPU 99999 does not exist here"]),
+    (["loop", "--cpus", "first"], ["--cpus", "HOST,BOX", "'first'"]),
+    (["loop", "--cpus", "0,1,2"], ["--cpus", "HOST,BOX"]),
     (["emulator", "--commands", "0"], ["--commands", ">= 1", "got 0"]),
     (["emulator", "--commands", "many"], ["--commands", "'many'"]),
     (["emulator", "--device", "no_such_device"], ["--device", "unknown device 'no_such_device'"]),
@@ -32,10 +48,17 @@ BAD_ARGUMENTS = [
     (["codec", "--repeat", "-3"], ["--repeat", ">= 1"]),
     (["kinematics", "--device", "warp"], ["--device", "unknown device 'warp'", "spbs"]),
     (["sweep", "--trials", "0"], ["--trials", ">= 1"]),
+    (["sweep", "--repeat", "-2"], ["--repeat", ">= 1"]),
+    (["sweep", "--cpus", "99999,0"], ["--cpus", "CPU 99999 does not exist here"]),
     (["sweep", "--duration", "-1"], ["--duration", "> 0"]),
     (["sweep", "--transport", "foo"], ["--transport", "'foo'"]),
     (["sweep", "--sizes", "7:16"], ["--sizes", "'7:16'"]),
     (["sweep", "--json", "/no/such/dir/rows.json"], ["--json", "no directory /no/such/dir"]),
+    (["soak", "--duration", "0"], ["--duration", "> 0"]),
+    (["soak", "--sample-every", "-1"], ["--sample-every", "> 0"]),
+    (["soak", "--duration", "30", "--warmup", "30"], ["--warmup 30 s", "leaves nothing"]),
+    (["soak", "--transport", "quic"], ["--transport", "'quic'"]),
+    (["soak", "--cpus", "0,99999"], ["--cpus", "CPU 99999"]),
     (["nosuch"], ["invalid choice", "'nosuch'"]),
 ]
 
@@ -73,6 +96,7 @@ def nothing_is_measured(monkeypatch):
     import bench.emulator
     import bench.kinematics
     import bench.loop
+    import bench.soak
     import bench.sweep
 
     def measured(*args, **kwargs):
@@ -86,6 +110,7 @@ def nothing_is_measured(monkeypatch):
         (bench.sweep, "sweep"),
         (bench.loop, "ping_measure"),
         (bench.sweep, "ping_measure"),
+        (bench.soak, "soak"),
     ):
         monkeypatch.setattr(module, name, measured)
 
@@ -120,6 +145,33 @@ def test_value_types():
     assert known_device("spbs") == "spbs"
     with pytest.raises(argparse.ArgumentTypeError, match="unknown device 'warp'"):
         known_device("warp")
+
+
+def test_cpu_placement():
+    assert cpu_placement("none") is None and cpu_placement(" None ") is None
+    assert cpu_placement("default") == default_placement()
+    for bad in ("", "0", "0,1,2", "a,b", "0;1"):
+        with pytest.raises(argparse.ArgumentTypeError, match="HOST,BOX"):
+            cpu_placement(bad)
+    if not can_pin():
+        assert default_placement() is None
+        return
+    cpus = sorted(os.sched_getaffinity(0))
+    assert cpu_placement(f"{cpus[0]},{cpus[-1]}") == Placement(cpus[0], cpus[-1])
+    assert str(Placement(0, 1)) == "host on CPU 0, box on CPU 1"
+    default = default_placement()
+    assert {default.host, default.box} <= set(cpus)
+    if {0, 1} <= set(cpus):
+        assert default == Placement(0, 1)  # two different cores
+    with pytest.raises(argparse.ArgumentTypeError, match="CPU 99999 does not exist"):
+        cpu_placement("99999,0")
+
+
+def test_paired_ratios_are_the_median_and_spread_of_the_pairs():
+    r = paired_ratios([(5.0, 10.0), (6.0, 10.0), (9.0, 10.0)])
+    assert r["ratios"] == pytest.approx([0.5, 0.6, 0.9])
+    assert (r["ratio"], r["ratio_min"], r["ratio_max"]) == pytest.approx((0.6, 0.5, 0.9))
+    assert paired_ratios([(4.0, 8.0), (6.0, 8.0)])["ratio"] == pytest.approx(0.625)
 
 
 @pytest.mark.integration

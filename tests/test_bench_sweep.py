@@ -1,24 +1,31 @@
-"""The payload sweep through its real command line, short: rows, JSON, CSV and the plot."""
+"""The benchmarks that cross processes, through their real command lines and short: the
+payload sweep (rows, JSON, CSV and the plot) and the closed loop (framework runs paired with
+their baselines, the null row); and where they put the processes (``--cpus``)."""
 
 from __future__ import annotations
 
 import csv
 import json
+import os
+import statistics
 import subprocess
 import sys
 
 import pytest
 
+from bench.pingpong import EchoServer
 from bench.sweep import JSON_KEYS, SweepError, parse_sizes
+from bench.timing import Placement, can_pin, default_placement, host_placed
 
 pytestmark = pytest.mark.integration
+needs_pinning = pytest.mark.skipif(not can_pin(), reason="this platform cannot pin processes")
 
 
 def test_short_sweep_gives_consistent_json_csv_and_plot(tmp_path):
     out_json, out_csv, out_png = tmp_path / "s.json", tmp_path / "s.csv", tmp_path / "s.png"
     r = subprocess.run(
         [sys.executable, "-m", "bench", "sweep", "--transport", "udp,tcp",
-         "--sizes", "8:16,24:24", "--trials", "1", "--duration", "0.2",
+         "--sizes", "8:16,24:24", "--repeat", "2", "--duration", "0.2",
          "--json", str(out_json), "--csv", str(out_csv), "--plot", str(out_png)],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
@@ -33,8 +40,16 @@ def test_short_sweep_gives_consistent_json_csv_and_plot(tmp_path):
         assert row["rate_hz"] > 100
         assert row["throughput_bps"] == pytest.approx(row["rate_hz"] * row["total"], rel=0.005)
         assert row["baseline_rate_hz"] > 0
-        assert row["ratio_to_baseline"] == pytest.approx(
-            row["rate_hz"] / row["baseline_rate_hz"], rel=1e-9
+        # each trial followed by its baseline run: the ratio is the median of the pairs'
+        assert len(row["rates_hz"]) == len(row["baseline_rates_hz"]) == 2
+        assert row["rate_hz"] == pytest.approx(statistics.fmean(row["rates_hz"]))
+        assert row["baseline_rate_hz"] == pytest.approx(statistics.median(row["baseline_rates_hz"]))
+        pairs = [a / b for a, b in zip(row["rates_hz"], row["baseline_rates_hz"], strict=True)]
+        assert row["ratio_to_baseline"] == pytest.approx(statistics.median(pairs), rel=1e-9)
+        assert row["ratio_min"] == pytest.approx(min(pairs))
+        assert row["ratio_max"] == pytest.approx(max(pairs))
+        assert row["cpus"] == (
+            None if default_placement() is None else default_placement().as_dict()
         )
         assert set(row["rtt_us"]) >= {"p50", "p99"}
     assert rows[0]["paper_rate_hz"] == 1181 and rows[1]["paper_rate_hz"] == 998
@@ -59,3 +74,61 @@ def test_bad_arguments_are_one_line_errors():
     r = subprocess.run([sys.executable, "-m", "bench", "sweep", "--sizes", "7:16"],
                        capture_output=True, text=True, timeout=60)  # fmt: skip
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--sizes" in r.stderr
+
+
+def test_short_loop_pairs_each_run_with_its_baseline_and_has_the_null_row():
+    r = subprocess.run(
+        [sys.executable, "-m", "bench", "loop", "--transport", "udp", "--driver", "asyncio",
+         "--device", "spbs,null", "--repeat", "2", "--duration", "0.3", "--json"],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr + r.stdout
+    rows = json.loads(r.stdout)
+    assert [(row["device"], row["transport"], row["driver"]) for row in rows] == [
+        ("spbs", "udp", "asyncio"), ("null", "udp", "asyncio"),
+    ]  # fmt: skip
+    for row in rows:
+        assert len(row["loop_rates_hz"]) == len(row["raw_rates_hz"]) == len(row["ratios"]) == 2
+        assert min(row["loop_rates_hz"]) > 0 and min(row["raw_rates_hz"]) > 0
+        pairs = [a / b for a, b in zip(row["loop_rates_hz"], row["raw_rates_hz"], strict=True)]
+        assert row["ratios"] == pytest.approx(pairs)
+        assert row["ratio"] == pytest.approx(statistics.median(pairs))
+        assert row["ratio_min"] <= row["ratio"] <= row["ratio_max"]
+        assert row["loop_rate_hz"] == pytest.approx(statistics.median(row["loop_rates_hz"]))
+        assert row["lost"] >= 0
+    spbs, null = rows
+    assert spbs["goal"] is None and spbs["scene"] == "wall" and spbs["max_force_n"] >= 0
+    # the null row: no force at all, and the goal it is reported against
+    assert null["goal"] == 0.8 and null["goal_met"] == (null["ratio"] >= 0.8)
+    assert null["max_force_n"] == 0.0
+
+
+@needs_pinning
+def test_the_echo_server_runs_on_the_box_cpu_and_the_host_comes_back():
+    cpu = sorted(os.sched_getaffinity(0))[-1]
+    before = os.sched_getaffinity(0)
+    with host_placed(Placement(host=cpu, box=cpu)):
+        assert os.sched_getaffinity(0) == {cpu}
+        with EchoServer("udp", False, 16, 8, cpu=cpu) as server:
+            assert os.sched_getaffinity(server.proc.pid) == {cpu}
+    assert os.sched_getaffinity(0) == before
+
+
+@needs_pinning
+def test_the_loop_pins_the_emulator_to_the_box_cpu(monkeypatch):
+    import bench.loop
+
+    cpu = sorted(os.sched_getaffinity(0))[-1]
+    seen = {}
+
+    def run_loop(emu, *args, **kwargs):
+        seen["cpus"] = os.sched_getaffinity(emu.proc.pid)
+        return bench.loop.host.RunResult(
+            transport="udp", rx_bytes=8, tx_bytes=16, cycles=0, rate_hz=0.0, rtt_us={},
+            period_us={}, lost=0, late=0, duplicates=0, reordered=0, resends=0,
+            max_force_n=0.0, max_torque_nm=[],
+        )  # fmt: skip
+
+    monkeypatch.setattr(bench.loop, "run_loop", run_loop)
+    bench.loop.closed_loop("udp", "asyncio", 8, 16, 0.1, "null", Placement(host=cpu, box=cpu))
+    assert seen["cpus"] == {cpu}

@@ -183,7 +183,7 @@ def test_missing_parameter_file_is_an_unknown_device(tmp_path):
         ("family = 'spbs'\n[[joints]\n", "not valid TOML"),
         ("family = 'warp_drive'\n", "unknown device family 'warp_drive'; known families: "),
         ("family = 'spbs'\nname = 'broken'\n", r"joints is missing \(required\)"),
-        ("", "no 'family' key; known families: hiphad, pantograph, planar3, spbs"),
+        ("", "no 'family' key; known families: hiphad, null, pantograph, planar3, spbs"),
     ],
     ids=["syntax", "family", "missing-joints", "empty"],
 )

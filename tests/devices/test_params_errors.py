@@ -119,7 +119,11 @@ def test_the_file_is_named_even_when_a_model_refuses_a_combination(tmp_path):
 @pytest.mark.parametrize(
     ("text", "message"),
     [
-        ("", "no 'family' key; known families: hiphad, pantograph, planar3, spbs, twin_pantograph"),
+        (
+            "",
+            "no 'family' key; known families: hiphad, null, pantograph, planar3, spbs, "
+            "twin_pantograph",
+        ),
         ("# just a comment\n", "no 'family' key; known families: "),
         ("family = 3\n", "family must be a string, got 3; known families: "),
         ("family = 'spbs'\nname = 4\n", "name must be a non-empty string, got 4"),
@@ -210,6 +214,6 @@ def test_an_empty_file_through_the_command_line(tmp_path):
     )
     assert proc.returncode == 2 and "Traceback" not in proc.stderr
     assert proc.stderr.strip() == (
-        f"error: {path}: no 'family' key; known families: hiphad, pantograph, planar3, spbs, "
+        f"error: {path}: no 'family' key; known families: hiphad, null, pantograph, planar3, spbs, "
         "twin_pantograph"
     )
