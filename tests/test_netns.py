@@ -375,7 +375,9 @@ def test_after_a_short_cut_the_latched_fault_is_left_only_through_the_no_step_ru
     t_trip, t_clear = sc.box_time(polls[trip]), sc.box_time(polls[clear])
     t_last_latched = sc.box_time(polls[clear - 1])
     zero_codes = next(p.adc for p in polls if p.current_zero and p.owner is None)[:4]
-    settled = [p for p in latched if sc.box_time(p) > t_trip + 0.010]
+    # the last latched answer is left out of the monitor check: its ADC is read by a second
+    # request, which may come after the host's clear and its first rendered command
+    settled = [p for p in latched[:-1] if sc.box_time(p) > t_trip + 0.010]
     gaps = [sc.box_time(b) - sc.box_time(a) for a, b in itertools.pairwise(latched)]
     widest = max(range(len(gaps)), key=gaps.__getitem__) if gaps else 0
     arrived = [
