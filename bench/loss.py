@@ -38,13 +38,11 @@ import subprocess
 import sys
 import tempfile
 import threading
-import time
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from bench.timing import positive_float, report_console
 from host.testing import EmulatorProcess
-from host.testing.emulator import EmulatorStartError
 from protocol.errors import ConfigurationError, HapticError
 
 #: the box's and the host's addresses on the veth pair (a /30 of their own, on this machine)
@@ -66,7 +64,6 @@ COMMAND_TIMEOUT_S = 20.0
 
 _NS_NAME = re.compile(r"^hn-(?:box|host)-(\d+)-(?:\d+|probe)$")
 _TMP_NAME = re.compile(r"^hn-netns-(\d+)-")
-_LISTEN = re.compile(r"data udp\+tcp (\S+):(\d+), management tcp \S+:(\d+)")
 _COUNTER = itertools.count()
 _SECRET_OPTION = "--secret-file"
 _DEATH_SIGNAL = ["setpriv", "--pdeathsig", "KILL"] if shutil.which("setpriv") else []
@@ -376,11 +373,11 @@ class BoxInNetns(EmulatorProcess):
 
     def start(self) -> BoxInNetns:
         assert self.pair is not None
-        cmd = [sys.executable, "-m", "das_emulator", "--host", BOX_IP, "--port", str(DATA_PORT),
-               "--mgmt-port", str(MGMT_PORT), *self.pair.secret_args(), *self.args]  # fmt: skip
+        self.args = ["--host", BOX_IP, "--port", str(DATA_PORT), "--mgmt-port", str(MGMT_PORT),
+                     *self.pair.secret_args(), *self.args]  # fmt: skip
         self.proc = self.pair.popen(
             "box",
-            cmd,
+            [sys.executable, "-m", "das_emulator", *self.args],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
@@ -388,20 +385,7 @@ class BoxInNetns(EmulatorProcess):
             env=dict(os.environ, PYTHONUNBUFFERED="1"),
             start_new_session=True,
         )
-        deadline = time.monotonic() + self.start_timeout_s
-        while True:
-            line = self._readline(deadline)
-            if line is None:
-                self.stop()
-                raise EmulatorStartError(
-                    "the emulator did not start in its namespace: " + " | ".join(self.output[-5:])
-                )
-            self.output.append(line.rstrip())
-            m = _LISTEN.search(line)
-            if m:
-                self.host, self.data_port, self.mgmt_port = m[1], int(m[2]), int(m[3])
-                break
-        threading.Thread(target=self._drain, daemon=True).start()
+        self._await_listening("the emulator did not start in its namespace")
         return self
 
 

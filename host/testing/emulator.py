@@ -43,26 +43,26 @@ class EmulatorProcess:
         return f"{self.host}:{self.data_port}"
 
     def start(self) -> EmulatorProcess:
-        cmd = [sys.executable, "-m", "das_emulator", "--port", "0", "--mgmt-port", "0", *self.args]
-        env = dict(os.environ, PYTHONUNBUFFERED="1")
         self.proc = subprocess.Popen(
-            cmd,
+            [sys.executable, "-m", "das_emulator", "--port", "0", "--mgmt-port", "0", *self.args],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
             stdin=subprocess.DEVNULL,
             text=True,
-            env=env,
+            env=dict(os.environ, PYTHONUNBUFFERED="1"),
             start_new_session=True,  # the terminal's SIGINT is the host's to handle
         )
+        return self._await_listening("the emulator did not start")
+
+    def _await_listening(self, failure: str) -> EmulatorProcess:
+        """Read its output until it says where it listens; stop it and raise on a timeout."""
         deadline = time.monotonic() + self.start_timeout_s
-        assert self.proc.stdout is not None
+        assert self.proc is not None and self.proc.stdout is not None
         while True:
             line = self._readline(deadline)
             if line is None:
                 self.stop()
-                raise EmulatorStartError(
-                    "the emulator did not start: " + " | ".join(self.output[-5:])
-                )
+                raise EmulatorStartError(f"{failure}: " + " | ".join(self.output[-5:]))
             self.output.append(line.rstrip())
             m = _LISTEN.search(line)
             if m:
