@@ -528,6 +528,21 @@ class TwinPantograph(DeviceModel):
             return math.inf
         return _scaled_jc_condition(ja, jb, ex, ey)
 
+    # ---- dynamics -------------------------------------------------------------------------
+
+    def joint_inertia(self, q: Sequence[float]) -> np.ndarray:
+        """D = blockdiag(D_A, D_B) (4x4, kg*m^2): both pantographs' D_p of eq (1)."""
+        d = np.zeros((4, 4))
+        d[:2, :2] = self.dynamics.mass_matrix(self.pantograph_a.links, q[0:2])
+        d[2:, 2:] = self.dynamics.mass_matrix(self.pantograph_b.links, q[2:4])
+        return d
+
+    def task_inertia(self, q: Sequence[float]) -> np.ndarray:
+        """M_c of eq (2) (3x3; kg, and kg*m^2 for alpha): J_c^T D J_c, the handle's inertia
+        with both pantographs' lumped masses."""
+        jc = self.jacobian(q)
+        return jc.T @ self.joint_inertia(q) @ jc
+
     # ---- statics: wrench, redundancy and the bar's internal force ----------------------
 
     def internal_force_torques(self, q: Sequence[float]) -> tuple[float, float, float, float]:

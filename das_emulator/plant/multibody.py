@@ -355,6 +355,25 @@ class MultibodyPlant:
     def gripper_v(self) -> float | None:
         return self.operator.gripper_v(self.operator_time_s)
 
+    def task_inertia(self) -> np.ndarray:
+        """The tip's task-space inertia now (kg; kg*m^2 for an rz axis), the loops held
+        closed: Lambda = (J P J^T)^-1 with P = M^-1 - M^-1 C^T (C M^-1 C^T)^+ C M^-1, M the
+        joint-space inertia (armature included), C the loops' Jacobian, J the tip's."""
+        m, d = self.model, self.data
+        mujoco.mj_forward(m, d)
+        full = np.zeros((m.nv, m.nv))
+        mujoco.mj_fullM(m, d, full)
+        m_inv = np.linalg.inv(full)
+        c = self.loops.jacobian(m, d)
+        if c.shape[0]:
+            cm = c @ m_inv
+            m_inv = m_inv - cm.T @ np.linalg.pinv(cm @ c.T) @ cm
+        jp, jr = np.zeros((3, m.nv)), np.zeros((3, m.nv))
+        mujoco.mj_jacSite(m, d, jp, jr, self._tip_site)
+        rows = [jr[2] if axis == "rz" else jp[_AXIS_INDEX[axis]] for axis in self._axes]
+        j = np.vstack(rows)
+        return np.linalg.inv(j @ m_inv @ j.T)
+
     def closure_error_m(self) -> float:
         """The largest loop-closure error now (m)."""
         mujoco.mj_kinematics(self.model, self.data)

@@ -135,7 +135,8 @@ def test_tip_and_jacobian_agree_with_the_hosts_independent_model(twin, params):
 def test_the_model_reads_the_masses_of_the_parameter_file(twin, params):
     """The observer's lumped masses ([dynamics]) are the multibody's: proximal inertia (link
     plus rotor armature), distal links of twice the elbow mass, bar and handle of
-    2 (tip mass - 2 elbow mass)."""
+    2 (tip mass - 2 elbow mass); and so is the handle's task-space inertia M_c = J_c^T D J_c
+    of eq (2), within 1 % (the bearings are small spheres, not points)."""
     plant = MultibodyPlant(twin, params)
     m = plant.model
     dyn = twin.params["dynamics"]
@@ -148,10 +149,13 @@ def test_the_model_reads_the_masses_of_the_parameter_file(twin, params):
         assert about_axis + armature == pytest.approx(dyn["proximal_inertia_kgm2"], rel=1e-12)
     for name in ("a_a2", "a_a3", "b_a2", "b_a3"):
         body = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, name)
-        assert m.body_mass[body] == pytest.approx(2.0 * dyn["elbow_mass_kg"])
+        assert m.body_mass[body] == pytest.approx(2.0 * dyn["elbow_mass_kg"], abs=1e-5)
     bar = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_BODY, "bar")
     linkage = 2.0 * (dyn["tip_mass_kg"] - 2.0 * dyn["elbow_mass_kg"])
     assert m.body_mass[bar] == pytest.approx(linkage, abs=1e-5)
+    np.testing.assert_allclose(
+        np.diag(plant.task_inertia()), np.diag(twin.task_inertia(twin.home())), rtol=0.01
+    )
 
 
 # ---- loop closure ----------------------------------------------------------------------------

@@ -47,24 +47,37 @@ def add_five_bar(
     links_m: tuple[float, float, float, float, float],
     first_joint: int,
     masses: tuple[float, float],
+    *,
+    distal_as_end_masses: bool = False,
 ):
     """A five-bar in ``parent``'s frame (P1 at its origin). Returns the body of the a2 link
-    (its end at local (a2, 0, 0) is P3) and the assembly guess of its passive joints."""
+    (its end at local (a2, 0, 0) is P3) and the assembly guess of its passive joints.
+    ``distal_as_end_masses``: each distal link is half its mass at each end (bearings on a
+    light tube) instead of a uniform rod."""
     a1, a2, a3, a4, a5 = links_m
     proximal_kg, distal_kg = masses
+
+    def distal(body, length: float) -> None:
+        if distal_as_end_masses:
+            w.rod(body, (0.0, 0.0, 0.0), (length, 0.0, 0.0), 1e-6)  # drawn only
+            w.point_mass(body, (0.0, 0.0, 0.0), 0.5 * distal_kg, radius_m=0.005)
+            w.point_mass(body, (length, 0.0, 0.0), 0.5 * distal_kg, radius_m=0.005)
+        else:
+            w.rod(body, (0.0, 0.0, 0.0), (length, 0.0, 0.0), distal_kg)
+
     right = w.body(parent, f"{prefix}a1")
     w.actuated_joint(right, first_joint)
     w.rod(right, (0.0, 0.0, 0.0), (a1, 0.0, 0.0), proximal_kg)
     distal_r = w.body(right, f"{prefix}a2", (a1, 0.0, 0.0))
     w.passive_joint(distal_r, f"{prefix}elbow2")
-    w.rod(distal_r, (0.0, 0.0, 0.0), (a2, 0.0, 0.0), distal_kg)
+    distal(distal_r, a2)
     w.site(distal_r, f"{prefix}p3_a", (a2, 0.0, 0.0))
     left = w.body(parent, f"{prefix}a4", (-a5, 0.0, 0.0))
     w.actuated_joint(left, first_joint + 1)
     w.rod(left, (0.0, 0.0, 0.0), (a4, 0.0, 0.0), proximal_kg)
     distal_l = w.body(left, f"{prefix}a3", (a4, 0.0, 0.0))
     w.passive_joint(distal_l, f"{prefix}elbow4")
-    w.rod(distal_l, (0.0, 0.0, 0.0), (a3, 0.0, 0.0), distal_kg)
+    distal(distal_l, a3)
     w.site(distal_l, f"{prefix}p3_b", (a3, 0.0, 0.0))
     w.close_loop(f"{prefix}p3_a", f"{prefix}p3_b")
     guess = {f"{prefix}elbow2": ELBOW_GUESS_RAD, f"{prefix}elbow4": -ELBOW_GUESS_RAD}

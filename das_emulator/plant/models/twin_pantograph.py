@@ -14,15 +14,16 @@ connecting bar, the handle at the bar's middle; 3 DOF (x_c, y_c, alpha), four ac
 The mechanism has 3 DOF and 4 actuated joints (redundant actuation): the actuated joints are
 not independent, and torques in the null space of J_c^T only load the bar and the loops.
 
-Masses, from the file's ``[dynamics]`` (the host observer's lumped model) where it says:
-each proximal link's inertia about its axis is ``proximal_inertia_kgm2`` less the joint's
-armature (the rotor, ``[[plant.joints]] rotor_inertia_kgm2``), as a uniform rod; each
-distal link is a uniform rod of twice ``elbow_mass_kg`` (the observer lumps half of it at
-the elbow and half at the tip); ``tip_mass_kg`` is then that distal half from each of the
-two distal links plus half of the bar and handle, so the bar and handle together weigh
-2 (tip_mass_kg - 2 elbow_mass_kg): a uniform bar of ``[plant.links] bar_kg`` and the handle
-the rest, a point mass at the middle. The pantographs lie horizontally (the paper: no
-gravity terms), so gravity along the hinge axes does no work.
+Masses: the mass distribution the file's ``[dynamics]`` describes (the host observer's lumped
+model of eq (1)), so that the host's dynamic model is this mechanism's exact model, as an
+identified model of a real device would be (a model error Delta M adds to an impedance
+controller's perceived mass one for one). Each proximal link's inertia about its axis is
+``proximal_inertia_kgm2`` less the joint's armature (the rotor, ``[[plant.joints]]
+rotor_inertia_kgm2``), as a uniform rod; each distal link is a light tube with a bearing of
+``elbow_mass_kg`` at each end (the elbow and P3); the bar and the handle are two masses of
+``tip_mass_kg - 2 elbow_mass_kg`` at the bar's ends (the pins and their bearings; the handle's
+own mass is lumped there too), so each tip P3 carries ``tip_mass_kg``. The pantographs lie
+horizontally (the paper: no gravity terms), so gravity along the hinge axes does no work.
 """
 
 from __future__ import annotations
@@ -32,7 +33,7 @@ import xml.etree.ElementTree as ET
 from collections.abc import Sequence
 
 from das_emulator.plant.mjcf import MjcfWriter, MultibodySpec
-from das_emulator.plant.models._common import gravity, mass
+from das_emulator.plant.models._common import gravity
 from das_emulator.plant.models.pantograph import add_five_bar, links_m
 from das_emulator.plant.params import PlantParams, PlantParamsError
 from devices.base import DeviceModel
@@ -40,9 +41,6 @@ from devices.base import DeviceModel
 #: ASSUMED: the distance between the two pantographs' parallel planes (no effect on the
 #: planar dynamics; it keeps the drawing apart)
 PLANE_GAP_M = 0.03
-#: ASSUMED when [plant.links] does not say: the aluminium connecting bar's share of the bar
-#: and handle mass
-BAR_KG = 0.05
 #: radius of the drawn links (m); also the proximal rods' transverse inertia
 _ROD_RADIUS_M = 0.004
 
@@ -133,16 +131,13 @@ def build(device: DeviceModel, params: PlantParams) -> MultibodySpec:
     elbow_kg = _finite(device, dyn.get("elbow_mass_kg"), "dynamics.elbow_mass_kg")
     tip_kg = _finite(device, dyn.get("tip_mass_kg"), "dynamics.tip_mass_kg")
     distal_kg = 2.0 * elbow_kg
-    linkage_kg = 2.0 * (tip_kg - 2.0 * elbow_kg)  # the bar and the handle
-    bar_kg = mass(device, "bar_kg", BAR_KG)
-    handle_kg = linkage_kg - bar_kg
+    end_kg = tip_kg - 2.0 * elbow_kg  # half the bar and the handle, at each end of the bar
     if not distal_kg > 0.0:
         raise PlantParamsError(f"{device.source}: [dynamics] elbow_mass_kg must be positive")
-    if not handle_kg > 0.0:
+    if not end_kg > 0.0:
         raise PlantParamsError(
             f"{device.source}: [dynamics] tip_mass_kg {tip_kg} must exceed twice elbow_mass_kg "
-            f"{elbow_kg} by half the bar and handle mass ([plant.links] bar_kg {bar_kg} plus "
-            "a handle)"
+            f"{elbow_kg} (each tip carries half of the bar and the handle)"
         )
 
     w = MjcfWriter(device, params, gravity=gravity(device, params))
@@ -157,7 +152,9 @@ def build(device: DeviceModel, params: PlantParams) -> MultibodySpec:
             (x_m, y_m, k * PLANE_GAP_M),
             quat=(math.cos(0.5 * turn), 0.0, 0.0, math.sin(0.5 * turn)),
         )
-        distal, _ = add_five_bar(w, base, prefix, links, 2 * k, (1.0, distal_kg))
+        distal, _ = add_five_bar(
+            w, base, prefix, links, 2 * k, (1.0, distal_kg), distal_as_end_masses=True
+        )
         for joint, length in ((2 * k, links[0]), (2 * k + 1, links[3])):
             armature = params.joints[joint].armature
             link_inertia = proximal_inertia - armature
@@ -180,10 +177,12 @@ def build(device: DeviceModel, params: PlantParams) -> MultibodySpec:
     bar = w.body(distal_a, "bar", (a2_len, 0.0, 0.0))
     w.passive_joint(bar, "bar")
     mid = 0.5 * PLANE_GAP_M
-    w.rod(bar, (0.0, 0.0, mid), (bar_m, 0.0, mid), bar_kg, rgba="0.3 0.5 0.8 1")
+    w.rod(bar, (0.0, 0.0, mid), (bar_m, 0.0, mid), 1e-6, rgba="0.3 0.5 0.8 1")  # drawn only
     w.rod(bar, (0.0, 0.0, 0.0), (0.0, 0.0, mid), 1e-6, radius_m=0.003)  # pins (drawn only)
     w.rod(bar, (bar_m, 0.0, mid), (bar_m, 0.0, PLANE_GAP_M), 1e-6, radius_m=0.003)
-    w.point_mass(bar, (0.5 * bar_m, 0.0, mid), handle_kg, radius_m=0.012)
+    w.point_mass(bar, (0.0, 0.0, mid), end_kg, radius_m=0.006)
+    w.point_mass(bar, (bar_m, 0.0, mid), end_kg, radius_m=0.006)
+    w.point_mass(bar, (0.5 * bar_m, 0.0, mid), 1e-6, radius_m=0.012)  # the handle (drawn)
     w.site(bar, "tip", (0.5 * bar_m, 0.0, mid))
     w.site(bar, "bar_b", (bar_m, 0.0, PLANE_GAP_M))
     w.close_loop("bar_b", "b_p3_a")
