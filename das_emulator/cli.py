@@ -12,9 +12,9 @@ start-up settings: the packet sizes given here, lock-step mode, this watchdog ti
 model instead (see das_emulator.model_cli).
 
 Exit status: 0 after a clean stop; 2 for a request that cannot be carried out as given (a bad
-argument, an unknown device, a bad parameter, replay or secret file, an address that is not
-this machine's, a non-loopback address without --secret-file); 1 when the box cannot run (its
-port is in use by another program).
+argument, an unknown device or operator, a bad parameter, replay, path program or secret file,
+an address that is not this machine's, a non-loopback address without --secret-file); 1 when
+the box cannot run (its port is in use by another program).
 """
 
 from __future__ import annotations
@@ -64,7 +64,11 @@ OPERATORS_HELP = (
     "handle where it was, then lets go S seconds after a host starts its loop), edges (the "
     "Pantograph Mk-II paper's calibration: rests in the bottom-left corner of the workspace "
     "rectangle, then slides the tip along its four edges, pressed against them, one way round "
-    "and back, over and over)"
+    "and back, over and over), force:F1,F2[,...][@T0] (a pure, constant hand force, one value "
+    "per task axis in N, N*m for a rotation, from T0 s after a host starts its loop, default "
+    "0; no spring: e.g. force:0,2,0@0.1 for a force step on the twin pantograph), path:FILE "
+    "(a waypoint program: a .toml file or a shipped one, insertion or prodding on the twin "
+    "pantograph, the planar-environment paper's experiments)"
 )
 
 

@@ -11,7 +11,9 @@ Model, per joint j (SI; rad or m, N*m or N, joint side of any transmission):
   ``DeviceModel.currents_to_joint_torques`` (the board does that; the plant takes joint
   torques);
 - ``tau_hand = J_tip^T F``, F = K (x_target - x) + D (v_target - v) saturated at the hand's
-  maximum force, with the device's own tip and tip Jacobian;
+  maximum force, with the device's own tip and tip Jacobian; an operator without a target
+  that pushes with a pure force (``Operator.hand_force``, the ``force`` operator) gives F
+  itself, saturated the same way (no stiffness or damping then in the implicit part);
 - friction is viscous plus Coulomb smoothed by tanh near zero velocity;
 - ``tau_stop`` is a stiff spring-damper beyond each joint limit (damped only while moving into
   the stop, so it never pulls the joint back in).
@@ -40,7 +42,7 @@ import math
 from collections.abc import Sequence
 from operator import mul, sub
 
-from das_emulator.plant.operator import IdleOperator, Operator
+from das_emulator.plant.operator import IdleOperator, Operator, has_hand_force
 from das_emulator.plant.params import PlantParams
 from devices.base import DeviceError, DeviceModel
 from protocol.errors import ConfigurationError
@@ -74,7 +76,10 @@ class Plant:
         "_max_catch_up_steps",
         "_max_force",
         "_n",
+        "_no_force",
+        "_operator",
         "_operator_from_step",
+        "_pushes",
         "_q",
         "_q_ref",
         "_qd",
@@ -89,7 +94,6 @@ class Plant:
         "_viscous",
         "_zeros",
         "device",
-        "operator",
         "params",
         "skipped_s",
     )
@@ -111,7 +115,7 @@ class Plant:
             )
         self.device = device
         self.params = params
-        self.operator = operator if operator is not None else IdleOperator()
+        self.operator = operator if operator is not None else IdleOperator()  # sets _pushes
         self._n = n
         self._task_dim = device.task_dim
         q0 = device.home() if initial_joints is None else initial_joints
@@ -154,7 +158,8 @@ class Plant:
         self._kin_every = max(1, round(integ.kinematics_period_s / integ.step_s))
         self._kin_countdown = 0
         self._max_catch_up_steps = max(1, int(integ.max_catch_up_s / integ.step_s))
-        self._hand_force = [0.0] * self._task_dim
+        self._no_force = (0.0,) * self._task_dim
+        self._hand_force: Sequence[float] = self._no_force
         self._target_prev: Sequence[float] | None = None
         self._tip_ref: list[float] = []
         self._q_ref: list[float] = []
@@ -172,6 +177,16 @@ class Plant:
         self.skipped_s = 0.0
         if start_s is not None:
             self.start(start_s)
+
+    @property
+    def operator(self) -> Operator:
+        """The operator's hand (whether it pushes with a pure force is checked when set)."""
+        return self._operator
+
+    @operator.setter
+    def operator(self, operator: Operator) -> None:
+        self._operator = operator
+        self._pushes = has_hand_force(operator)
 
     # ---- clock ------------------------------------------------------------------------------
 
@@ -338,14 +353,19 @@ class Plant:
         n = self._n
         q, qd = self._q, self._qd
         start = self._operator_from_step
-        target = self.operator.target(0.0 if start is None else (self._steps + 1 - start) * h)
+        t_op = 0.0 if start is None else (self._steps + 1 - start) * h
+        operator = self._operator
+        target = operator.target(t_op)
         if target is not None:
             tau_hand, k_diag, d_diag = self._hand(target, h)
+        elif self._pushes and (push := operator.hand_force(t_op)) is not None:
+            self._target_prev = None
+            tau_hand = self._push(push)
+            k_diag = d_diag = self._zeros
         else:
             self._target_prev = None
             tau_hand = k_diag = d_diag = self._zeros
-            if self._hand_force[0] != 0.0:
-                self._hand_force = [0.0] * self._task_dim
+            self._hand_force = self._no_force
         tau_motor = self._tau_motor
         hh = h * h
         for j in range(n):
@@ -419,3 +439,19 @@ class Plant:
         self._hand_force = force
         self._target_prev = target
         return [sum(map(mul, col, force)) for col in self._jac_t], k_diag, d_diag
+
+    def _push(self, force: Sequence[float]) -> list[float]:
+        """The joint torques J^T F of a pure hand force (one value per task axis), saturated
+        at the hand's maximum force: no stiffness or damping for the implicit part."""
+        self._kin_countdown -= 1
+        if self._kin_countdown <= 0:
+            self._refresh_kinematics()  # keeps the last valid values on failure
+            self._kin_countdown = self._kin_every
+        f = [float(x) for x in force]
+        norm2 = sum(x * x for x in f)
+        fmax = self._max_force
+        if norm2 > fmax * fmax:
+            scale = fmax / math.sqrt(norm2)
+            f = [x * scale for x in f]
+        self._hand_force = f
+        return [sum(map(mul, col, f)) for col in self._jac_t]

@@ -12,7 +12,9 @@ Per time step, on the joints' dofs:
 - ``tau_motor`` comes from the amplifiers' currents (the board maps them to joint torques);
 - ``F_hand = K (x_target - x) + D (v_target - v)``, saturated at the hand's maximum force,
   with x and v the ``tip`` site's position (and, for an ``rz`` task axis, its angle) and
-  velocity as MuJoCo computes them; it is applied at the site (``mj_applyFT``).
+  velocity as MuJoCo computes them; it is applied at the site (``mj_applyFT``). An operator
+  without a target that pushes with a pure force (``Operator.hand_force``, the ``force``
+  operator) has that force applied the same way, saturated at the same maximum.
 
 Integration: MuJoCo's ``implicitfast`` integrator at the fixed ``[plant.integration] step_s``,
 on a grid anchored at the start time, the remainder carried to the next ``advance`` (so the
@@ -36,7 +38,7 @@ import numpy as np
 
 from das_emulator.plant.closure import Loops, assemble
 from das_emulator.plant.mjcf import MultibodySpec
-from das_emulator.plant.operator import IdleOperator, Operator
+from das_emulator.plant.operator import IdleOperator, Operator, has_hand_force
 from das_emulator.plant.params import PlantParams
 from devices.base import DeviceModel
 from protocol.errors import ConfigurationError
@@ -79,7 +81,7 @@ class MultibodyPlant:
             )
         self.device = device
         self.params = params
-        self.operator = operator if operator is not None else IdleOperator()
+        self.operator = operator if operator is not None else IdleOperator()  # sets _pushes
         self.spec = spec if spec is not None else build_spec(device, params)
         if len(self.spec.task_axes) != device.task_dim:
             raise ConfigurationError(
@@ -134,7 +136,8 @@ class MultibodyPlant:
         self._d_hand = np.array(hand.damping, dtype=float)
         self._max_force = hand.max_force_n
         self._axes = self.spec.task_axes
-        self._hand_force = (0.0,) * self._task_dim
+        self._no_force = (0.0,) * self._task_dim
+        self._hand_force = self._no_force
         self._target_prev: Sequence[float] | None = None
         self._base_dt = float(m.opt.timestep)
         self._max_catch_up_s = params.integration.max_catch_up_s
@@ -165,6 +168,16 @@ class MultibodyPlant:
             )
         d.qvel[:] = dq
         mujoco.mj_forward(m, d)
+
+    @property
+    def operator(self) -> Operator:
+        """The operator's hand (whether it pushes with a pure force is checked when set)."""
+        return self._operator
+
+    @operator.setter
+    def operator(self, operator: Operator) -> None:
+        self._operator = operator
+        self._pushes = has_hand_force(operator)
 
     # ---- clock ------------------------------------------------------------------------------
 
@@ -244,17 +257,21 @@ class MultibodyPlant:
         coarse = dt > self._base_dt * 1.5
         op_start = self._operator_from
         t = self._time
-        operator = self.operator
+        operator = self._operator
+        pushes = self._pushes
         for _ in range(due):
             t += dt
-            target = operator.target(0.0 if op_start is None else t - op_start)
+            t_op = 0.0 if op_start is None else t - op_start
+            target = operator.target(t_op)
             d.qfrc_applied[:] = self._qfrc_motor
             if target is not None:
                 self._apply_hand(target, dt)
+            elif pushes and (push := operator.hand_force(t_op)) is not None:
+                self._target_prev = None
+                self._apply_force([float(f) for f in push])
             else:
                 self._target_prev = None
-                if self._hand_force[0] != 0.0:
-                    self._hand_force = (0.0,) * self._task_dim
+                self._hand_force = self._no_force
             mujoco.mj_step(m, d)
         self._time = t
         self.steps += due
@@ -315,6 +332,29 @@ class MultibodyPlant:
         )
         self._hand_force = tuple(force)
         self._target_prev = target
+
+    def _apply_force(self, force: list[float]) -> None:
+        """A pure hand force (one value per task axis) at the tip site, saturated at the
+        hand's maximum force like the spring's; it is what ``hand_force`` reports. (The
+        spring's ``_apply_hand`` does the same inline: one call fewer per step.)"""
+        norm2 = sum(f * f for f in force)
+        fmax = self._max_force
+        if norm2 > fmax * fmax:
+            scale = fmax / math.sqrt(norm2)
+            force = [f * scale for f in force]
+        f3, t3 = self._force3, self._torque3
+        f3[:] = 0.0
+        t3[:] = 0.0
+        for fi, axis in zip(force, self._axes, strict=True):
+            if axis == "rz":
+                t3[2] = fi
+            else:
+                f3[_AXIS_INDEX[axis]] = fi
+        d = self.data
+        mujoco.mj_applyFT(
+            self.model, d, f3, t3, d.site_xpos[self._tip_site], self._tip_body, d.qfrc_applied
+        )
+        self._hand_force = tuple(force)
 
     # ---- inputs -----------------------------------------------------------------------------
 

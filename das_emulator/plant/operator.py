@@ -1,11 +1,13 @@
 """The simulated operator: where the hand wants the tip to be (docs/design.md, "simulated
 operator"; the SPBS paper, section 4.3).
 
-An operator is a trajectory of hand targets in the device's task space (metres, base frame),
-whose clock starts when a host first drives the motors (``Board.apply_volts``): until then
-the hand rests at its start target. The plant pulls the tip toward the target with the
-spring-damper hand of its parameter file (``[hand]``: stiffness, damping, force saturation).
-Chosen by name:
+An operator is a trajectory of hand targets in the device's task space (metres, base frame;
+radians for an ``rz`` axis), whose clock starts when a host first drives the motors
+(``Board.apply_volts``): until then the hand rests at its start target. The plant pulls the
+tip toward the target with the spring-damper hand of its parameter file (``[plant.hand]``:
+stiffness, damping, force saturation). An operator whose ``target`` is None may push with a
+pure force instead (``hand_force``, no spring: the ``force`` operator); the plant applies it
+at the tip, saturated at the same maximum force. Chosen by name:
 
 - ``idle``: no hand on the handle (no force at all);
 - ``hold``: the hand holds the handle where it was at start;
@@ -31,19 +33,53 @@ Chosen by name:
   potentiometer, V); others are ignored. Time is taken relative to the first row; the
   trajectory loops with period t_last - t_first, so it should end where it starts (otherwise
   the hand jumps back and the spring-damper smooths the jump). A recording whose metadata
-  names a device (``device``) replays only on that device; one without is accepted.
+  names a device (``device``) replays only on that device; one without is accepted;
+- ``force:F1,F2[,...][@T0]``: a pure, constant hand force on the handle from operator time T0
+  (s; without ``@T0``: from the start of the operator's clock), none before; one value per
+  task axis, N for a linear axis and N*m for an ``rz`` axis (``force:0,2,0@0.1`` pushes the
+  twin pantograph's handle along +y with 2 N from 0.1 s). No spring holds the handle: with a
+  known force step, an impedance-controlled device's response gives its perceived mass
+  (``ForceOperator``);
+- ``path:FILE``: a waypoint program (``PathOperator``, ``PathProgram``): FILE is a TOML file
+  (``.toml``) or the name of a program shipped in ``das_emulator/operators/``
+  (``path:insertion``). Format::
+
+      name = "insertion"            # optional (default: the file's stem)
+      description = "..."           # optional
+      device = "twin_pantograph"    # optional: the program runs only on that device
+      repeat = false                # optional: false holds the last pose, true loops
+      [[waypoints]]
+      t_s = 0.0                     # s; the first 0, then strictly increasing
+      pose = "start"                # the first pose may be "start": the tip at start
+      [[waypoints]]
+      t_s = 1.5
+      pose = [-0.040, 0.215, 0.08]  # one value per task axis (m; rad for rz)
+      [[events]]                    # optional: labelled instants, for plots
+      label = "A"
+      t_s = 1.8
+      text = "free motion"
+
+  Between consecutive waypoints the target moves by a raised cosine (zero velocity at each
+  waypoint); a waypoint equal to the previous one is a hold; angles are interpolated as
+  written (not wrapped). After the last waypoint the target holds the last pose, or, with
+  ``repeat = true``, the program starts again (it should then end where it starts: otherwise
+  the target jumps back and the spring-damper smooths the jump). ``load_path_program`` reads
+  a file without the emulator (a benchmark marks the events with it).
 
 Bad names and bad files raise ``OperatorSpecError`` (a ``ConfigurationError``, hence a
-ValueError) naming the file, and the row where one is at fault.
+ValueError) naming the file, and the row or waypoint (counted from 1) where one is at fault.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
+import tomllib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -52,9 +88,22 @@ from protocol.errors import ConfigurationError
 from runtime.recording import RecordingError, read_recording
 
 DEFAULT_OPERATOR = "wall-push"
-OPERATOR_NAMES = ("idle", "hold", "wall-push", "replay:FILE", "release:S", "edges")
+OPERATOR_NAMES = (
+    "idle",
+    "hold",
+    "wall-push",
+    "replay:FILE",
+    "release:S",
+    "edges",
+    "force:F1,F2[,...][@T0]",
+    "path:FILE",
+)
 REPLAY_PREFIX = "replay:"
 RELEASE_PREFIX = "release:"
+FORCE_PREFIX = "force:"
+PATH_PREFIX = "path:"
+#: the waypoint programs shipped with the emulator (``path:NAME``)
+PROGRAMS_DIR = Path(__file__).resolve().parent.parent / "operators"
 REPLAY_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "gripper_v")
 REPLAY_REQUIRED = ("t", "tip_x", "tip_y")
 
@@ -79,6 +128,19 @@ class Operator(ABC):
     def gripper_v(self, t_s: float) -> float | None:
         """The gripper potentiometer voltage the operator sets, or None (board default)."""
         return None
+
+    def hand_force(self, t_s: float) -> tuple[float, ...] | None:
+        """A pure force of the hand on the tip at operator time ``t_s`` (N per linear task
+        axis, N*m for an ``rz`` axis), or None: no force. The plant asks for it only when
+        ``target`` is None, and only from an operator that overrides this method
+        (``has_hand_force``)."""
+        return None
+
+
+def has_hand_force(operator: Operator) -> bool:
+    """Whether ``operator`` overrides ``Operator.hand_force`` (the plants check it once per
+    operator, not every step)."""
+    return type(operator).hand_force is not Operator.hand_force
 
 
 class IdleOperator(Operator):
@@ -338,6 +400,342 @@ def _read_replay(
     return metadata, times, points, gripper
 
 
+class ForceOperator(Operator):
+    """A pure, constant hand force on the tip from operator time ``from_s`` on (none before,
+    none at ``from_s`` itself): N per linear task axis, N*m for an ``rz`` axis. No spring:
+    a known force step, to measure the mass an impedance-controlled device presents. The
+    operator's clock stands at 0 until a host starts its loop, so no force acts before."""
+
+    name = "force"
+
+    def __init__(self, force: Sequence[float], from_s: float = 0.0) -> None:
+        values = tuple(float(f) for f in force)
+        if not values or not all(math.isfinite(f) for f in values):
+            raise OperatorSpecError(f"force: the force must be finite numbers, got {force!r}")
+        if not (math.isfinite(from_s) and from_s >= 0.0):
+            raise OperatorSpecError(f"force: the start time must be >= 0 s, got {from_s!r}")
+        self.force = values
+        self.from_s = float(from_s)
+
+    def start(self, tip: Sequence[float]) -> None:
+        if len(tip) != len(self.force):
+            raise OperatorSpecError(
+                f"force: {len(self.force)} values for a device with {len(tip)} task axes"
+            )
+
+    def target(self, t_s: float) -> None:
+        return None
+
+    def hand_force(self, t_s: float) -> tuple[float, ...] | None:
+        return self.force if t_s > self.from_s else None
+
+
+def _parse_force(spec: str, text: str, task_dim: int) -> ForceOperator:
+    usage = (
+        f"force:F1,...,F{task_dim}[@T0] (one value per task axis: N for a linear axis, N*m "
+        "for a rotation; T0 in s, default 0)"
+    )
+    values_text, at, start_text = text.partition("@")
+    try:
+        values = [float(v) for v in values_text.split(",")]
+    except ValueError:
+        raise OperatorSpecError(f"force needs numbers: {usage}, got {spec!r}") from None
+    if len(values) != task_dim:
+        raise OperatorSpecError(
+            f"force: {spec!r} gives {len(values)} values but the device has {task_dim} task "
+            f"axes: {usage}"
+        )
+    if not all(math.isfinite(v) for v in values):
+        raise OperatorSpecError(f"force values must be finite: {usage}, got {spec!r}")
+    from_s = 0.0
+    if at:
+        try:
+            from_s = float(start_text)
+        except ValueError:
+            from_s = math.nan
+        if not (math.isfinite(from_s) and from_s >= 0.0):
+            raise OperatorSpecError(f"force: T0 must be seconds >= 0: {usage}, got {spec!r}")
+    return ForceOperator(values, from_s)
+
+
+# ---- waypoint programs (path:FILE) -------------------------------------------------------------
+
+_PROGRAM_KEYS = ("name", "description", "device", "repeat", "waypoints", "events")
+_WAYPOINT_KEYS = ("t_s", "pose")
+_EVENT_KEYS = ("label", "t_s", "text")
+#: the first waypoint's pose that means "the tip where it was at start"
+START_POSE = "start"
+
+
+@dataclass(frozen=True)
+class PathEvent:
+    """A labelled instant of a program (s of operator time), for plots."""
+
+    label: str
+    t_s: float
+    text: str = ""
+
+
+@dataclass(frozen=True)
+class PathProgram:
+    """A waypoint program (format in the module docstring), as read by
+    ``load_path_program``. ``poses[i]`` is the target at ``times[i]`` (one value per task
+    axis); ``poses[0]`` is None when the file says ``"start"`` (the tip at start)."""
+
+    name: str
+    description: str
+    device: str | None
+    repeat: bool
+    times: tuple[float, ...]
+    poses: tuple[tuple[float, ...] | None, ...]
+    events: tuple[PathEvent, ...] = ()
+    source: str = ""
+
+    @property
+    def duration_s(self) -> float:
+        """The last waypoint's time: the program's length (its period with ``repeat``)."""
+        return self.times[-1]
+
+    @property
+    def starts_at_tip(self) -> bool:
+        """Whether the first pose is the tip where it was at start."""
+        return self.poses[0] is None
+
+    def resolved_poses(self, start_tip: Sequence[float] | None = None) -> list[tuple[float, ...]]:
+        """The poses with ``"start"`` replaced by ``start_tip`` (needed only then)."""
+        first = self.poses[0]
+        if first is None:
+            if start_tip is None:
+                raise OperatorSpecError(
+                    f"path program {self.source or self.name!r} starts at the start tip: "
+                    "give start_tip"
+                )
+            first = tuple(float(x) for x in start_tip)
+        return [first, *(p for p in self.poses[1:] if p is not None)]
+
+    def target_at(self, t_s: float, start_tip: Sequence[float] | None = None) -> tuple[float, ...]:
+        """The target at operator time ``t_s`` (what ``PathOperator`` gives the plant)."""
+        return _path_target(self.times, self.resolved_poses(start_tip), self.repeat, t_s)
+
+
+def _path_target(
+    times: Sequence[float], poses: Sequence[tuple[float, ...]], repeat: bool, t_s: float
+) -> tuple[float, ...]:
+    end = times[-1]
+    if not t_s > 0.0:  # also NaN
+        return poses[0]
+    if t_s >= end:
+        if not repeat:
+            return poses[-1]
+        t_s %= end
+    i = min(bisect.bisect_right(times, t_s) - 1, len(times) - 2)
+    a, b = poses[i], poses[i + 1]
+    s = raised_cosine((t_s - times[i]) / (times[i + 1] - times[i]))
+    return tuple(ai + s * (bi - ai) for ai, bi in zip(a, b, strict=True))
+
+
+def available_path_programs() -> list[str]:
+    """Names of the shipped waypoint programs."""
+    return sorted(p.stem for p in PROGRAMS_DIR.glob("*.toml"))
+
+
+def path_program_file(name_or_path: str | Path) -> Path:
+    """The file of a shipped program name, or the given ``.toml`` path."""
+    path = Path(name_or_path)
+    if path.suffix == ".toml":
+        return path
+    shipped = PROGRAMS_DIR / f"{name_or_path}.toml"
+    if not shipped.is_file():
+        raise OperatorSpecError(
+            f"unknown path program {str(name_or_path)!r}; shipped programs: "
+            f"{', '.join(available_path_programs())} (or give the path of a .toml file)"
+        )
+    return shipped
+
+
+def _is_number(value: object) -> bool:
+    return isinstance(value, int | float) and not isinstance(value, bool)
+
+
+def load_path_program(
+    name_or_path: str | Path, *, task_dim: int | None = None, device: str | None = None
+) -> PathProgram:
+    """Read and check a waypoint program: a shipped name (``"insertion"``) or a ``.toml``
+    file. ``task_dim``, when given, is the number of values every pose must have (otherwise
+    they must all have as many as the first); ``device``, when given, is the emulated
+    device's name, and a program for another device is refused. Every problem is an
+    ``OperatorSpecError`` naming the file (and the waypoint or event, counted from 1). Pure:
+    TOML and checks, no simulation."""
+    path = path_program_file(name_or_path)
+    where = f"path program {str(path)!r}"
+    if not path.exists():
+        raise OperatorSpecError(f"{where} does not exist")
+    if not path.is_file():
+        raise OperatorSpecError(f"{where} is not a file")
+    try:
+        with path.open("rb") as f:
+            table = tomllib.load(f)
+    except tomllib.TOMLDecodeError as exc:
+        text = " ".join(str(exc).split())
+        raise OperatorSpecError(f"{where}: not valid TOML: {text}") from None
+    except UnicodeDecodeError:
+        raise OperatorSpecError(f"{where}: not valid TOML: the file is not UTF-8 text") from None
+    except OSError as exc:
+        raise OperatorSpecError(f"{where}: cannot read the file: {exc.strerror or exc}") from None
+    _unknown_keys(table, _PROGRAM_KEYS, where)
+    name = _text(table, "name", where, default=path.stem, required=True)
+    description = _text(table, "description", where, default="")
+    recorded = _text(table, "device", where, default="", required=True) or None
+    if device is not None and recorded is not None and recorded != device:
+        raise OperatorSpecError(
+            f"{where} is a program for device {recorded!r}, but the emulated device is "
+            f"{device!r}: run it with --device {recorded} (or its .toml file)"
+        )
+    repeat = table.get("repeat", False)
+    if not isinstance(repeat, bool):
+        raise OperatorSpecError(f"{where}: repeat must be true or false, got {repeat!r}")
+    times, poses = _read_waypoints(table.get("waypoints"), task_dim, where)
+    events = _read_events(table.get("events", []), times[-1], where)
+    return PathProgram(
+        name=name,
+        description=description,
+        device=recorded,
+        repeat=repeat,
+        times=times,
+        poses=poses,
+        events=events,
+        source=str(path),
+    )
+
+
+def _unknown_keys(table: dict[str, Any], known: Sequence[str], where: str) -> None:
+    unknown = [k for k in table if k not in known]
+    if unknown:
+        raise OperatorSpecError(
+            f"{where}: unknown key {unknown[0]!r}; the keys are {', '.join(known)}"
+        )
+
+
+def _text(
+    table: dict[str, Any], key: str, where: str, *, default: str, required: bool = False
+) -> str:
+    if key not in table:
+        return default
+    value = table[key]
+    if not isinstance(value, str) or (required and not value.strip()):
+        kind = "a non-empty string" if required else "a string"
+        raise OperatorSpecError(f"{where}: {key} must be {kind}, got {value!r}")
+    return value.strip() if required else value
+
+
+def _read_waypoints(
+    waypoints: object, task_dim: int | None, where: str
+) -> tuple[tuple[float, ...], tuple[tuple[float, ...] | None, ...]]:
+    if not isinstance(waypoints, list) or not all(isinstance(w, dict) for w in waypoints):
+        raise OperatorSpecError(
+            f"{where}: needs [[waypoints]] tables, each with t_s and pose, got "
+            f"{'none' if waypoints is None else repr(waypoints)}"
+        )
+    if len(waypoints) < 2:
+        raise OperatorSpecError(f"{where}: needs at least two waypoints, got {len(waypoints)}")
+    times: list[float] = []
+    poses: list[tuple[float, ...] | None] = []
+    dim = task_dim
+    for i, w in enumerate(waypoints, start=1):
+        at = f"{where}, waypoint {i}"
+        _unknown_keys(w, _WAYPOINT_KEYS, at)
+        for key in _WAYPOINT_KEYS:
+            if key not in w:
+                raise OperatorSpecError(f"{at}: no {key}")
+        t = w["t_s"]
+        if not _is_number(t) or not math.isfinite(t):
+            raise OperatorSpecError(f"{at}: t_s must be a finite number of seconds, got {t!r}")
+        t = float(t)
+        if i == 1 and t != 0.0:
+            raise OperatorSpecError(f"{at}: the first waypoint must be at t_s = 0, got {t:g}")
+        if times and not t > times[-1]:
+            raise OperatorSpecError(
+                f"{at}: t_s = {t:g} s does not increase (previous {times[-1]:g} s)"
+            )
+        pose = w["pose"]
+        if i == 1 and pose == START_POSE:
+            times.append(t)
+            poses.append(None)
+            continue
+        if not isinstance(pose, list) or not all(_is_number(v) for v in pose):
+            hint = f' (or "{START_POSE}")' if i == 1 else ""
+            if pose == START_POSE:
+                hint = f' ("{START_POSE}" only as the first pose)'
+            raise OperatorSpecError(
+                f"{at}: pose must be a list of numbers, one per task axis{hint}, got {pose!r}"
+            )
+        if dim is None:
+            dim = len(pose)
+        if len(pose) != dim or not pose:
+            whose = "the device has" if task_dim is not None else "the first pose has"
+            raise OperatorSpecError(
+                f"{at}: pose has {len(pose)} values, {whose} {dim} (one per task axis)"
+            )
+        bad = [v for v in pose if not math.isfinite(v)]
+        if bad:
+            raise OperatorSpecError(f"{at}: pose values must be finite, got {bad[0]!r}")
+        times.append(t)
+        poses.append(tuple(float(v) for v in pose))
+    return tuple(times), tuple(poses)
+
+
+def _read_events(events: object, end_s: float, where: str) -> tuple[PathEvent, ...]:
+    if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
+        raise OperatorSpecError(
+            f"{where}: events must be [[events]] tables (label, t_s, text), got {events!r}"
+        )
+    out = []
+    for i, e in enumerate(events, start=1):
+        at = f"{where}, event {i}"
+        _unknown_keys(e, _EVENT_KEYS, at)
+        if "label" not in e or "t_s" not in e:
+            raise OperatorSpecError(f"{at}: needs a label and a t_s")
+        label = _text(e, "label", at, default="", required=True)
+        t = e["t_s"]
+        if not _is_number(t) or not (math.isfinite(t) and 0.0 <= t <= end_s):
+            raise OperatorSpecError(
+                f"{at}: t_s must be a number of seconds within the program (0..{end_s:g}), "
+                f"got {t!r}"
+            )
+        out.append(PathEvent(label, float(t), _text(e, "text", at, default="")))
+    return tuple(out)
+
+
+class PathOperator(Operator):
+    """A waypoint program (``PathProgram``): raised-cosine moves between the waypoints,
+    holding the last pose at the end or looping (``repeat``)."""
+
+    name = "path"
+
+    def __init__(self, program: PathProgram) -> None:
+        self.program = program
+        self._times = program.times
+        self._repeat = program.repeat
+        self._poses: list[tuple[float, ...]] | None = (
+            None if program.starts_at_tip else program.resolved_poses()
+        )
+
+    def start(self, tip: Sequence[float]) -> None:
+        poses = self.program.resolved_poses(tip)
+        if len(poses[-1]) != len(tip):
+            raise OperatorSpecError(
+                f"path program {self.program.source or self.program.name!r}: poses of "
+                f"{len(poses[-1])} values for a device with {len(tip)} task axes"
+            )
+        self._poses = poses
+
+    def target(self, t_s: float) -> tuple[float, ...] | None:
+        poses = self._poses
+        if poses is None:  # "start" before the plant said where that is
+            return None
+        return _path_target(self._times, poses, self._repeat, t_s)
+
+
 def make_operator(
     spec: str | Operator,
     task_dim: int,
@@ -347,7 +745,8 @@ def make_operator(
 ) -> Operator:
     """The operator named by ``spec`` (see the module docstring); an Operator passes through.
     ``device`` is the emulated device's name: ``replay:FILE`` refuses a recording whose
-    metadata names another device (None: no check). ``workspace`` is the device's
+    metadata names another device, ``path:FILE`` a program for another device (None: no
+    check). ``workspace`` is the device's
     mechanically limited rectangle (x_left, x_right, y_bottom, y_top, m), which ``edges``
     needs (None: the device has none)."""
     if isinstance(spec, Operator):
@@ -382,4 +781,14 @@ def make_operator(
         if not file:
             raise OperatorSpecError("replay needs a file: replay:PATH.csv or replay:PATH.npz")
         return ReplayOperator(file, task_dim, device)
+    if name.startswith(FORCE_PREFIX):
+        return _parse_force(spec, name[len(FORCE_PREFIX) :].strip(), task_dim)
+    if name.startswith(PATH_PREFIX):
+        file = name[len(PATH_PREFIX) :].strip()
+        if not file:
+            raise OperatorSpecError(
+                "path needs a program: path:FILE.toml or the name of a shipped one "
+                f"({', '.join(available_path_programs())})"
+            )
+        return PathOperator(load_path_program(file, task_dim=task_dim, device=device))
     raise OperatorSpecError(f"unknown operator {spec!r}; choose one of {', '.join(OPERATOR_NAMES)}")
