@@ -11,12 +11,18 @@ loop's rate.
 - ``fields``: spring matrix, damping and facilitating areas (planar-robot report)
 - ``rough``: the rough wall (planar-robot report)
 - ``pixel_grid``: the planar-robot report's 300 x 600 x 6 pixel environment
-- ``fem``: the condensed linear-FEM deformable block (planar-environment paper)
+- ``fem``: the condensed linear-FEM deformable block, optionally sticky (planar-environment
+  paper)
+- ``body_contact``: ``BodyContacts``, the wrench of a 2-D scene on a rigid rectangle (its
+  corners in the scene, the scene's box corners in it)
+- ``slave``: ``VirtualSlave`` and ``BlockParams``, the planar-environment paper's virtual
+  slave, a rigid block simulated at the loop's rate in contact with a scene
 - ``stability``: the passivity guard and direction-keeping saturation
 """
 
 from __future__ import annotations
 
+from host.rendering.body_contact import BodyContacts
 from host.rendering.effect import Effect, Region
 from host.rendering.errors import ParamError, SceneError
 from host.rendering.params import Vector
@@ -37,6 +43,7 @@ from host.rendering.scene import (
     build_effect,
     load_scene,
 )
+from host.rendering.slave import BlockParams, VirtualSlave
 from host.rendering.stability import (
     DEFAULT_DEVICE_DAMPING_NS_PER_M,
     StabilityFinding,
@@ -51,6 +58,8 @@ __all__ = [
     "DEFAULT_DEVICE_DAMPING_NS_PER_M",
     "DEFAULT_SCENE",
     "EFFECT_TYPES",
+    "BlockParams",
+    "BodyContacts",
     "Effect",
     "FunctionScene",
     "ParamError",
@@ -62,6 +71,7 @@ __all__ = [
     "StabilityReport",
     "UncheckedEffect",
     "Vector",
+    "VirtualSlave",
     "as_scene",
     "available_effect_types",
     "available_scenes",

@@ -24,6 +24,17 @@ Damping ``damping_ns_per_m`` acts on the normal velocity in contact, never pulli
 clamped to the ground: a tool that comes in through it is not in contact with the block; nor
 is a tool found inside the block on the first cycle, until it has come out (no force step at
 start-up, as for the contacts).
+
+Adhesion (a sticky material), ``pull_off_force_n`` > 0: once the tool has pressed the block,
+pulling it back out past the surface does not end the contact, the surface sticks to the tool
+and follows it out: the force keeps following F = d / q(u) with the now negative indentation d,
+pulling the tool back towards the block, until that pull exceeds ``pull_off_force_n``; then
+the contact breaks, and there is no adhesion until the tool presses the block again (comes in
+through a face). While the surface is stretched, damping acts only against the tool's motion
+back in (it never pulls). The default, 0, is no adhesion: the contact ends as soon as d <= 0.
+The adhesion spring is the block's own stiffness 1 / q(u), so the stiffness the stability
+guard reads is the same with or without it; letting go at the pull-off force only gives up
+the energy the stretched surface held (passive).
 """
 
 from __future__ import annotations
@@ -187,13 +198,14 @@ class FemBlockParams:
     cells_y: int = 8  # mesh cells along y
     damping_ns_per_m: float = 0.0  # normal damping in contact (N s/m)
     probe_radius_m: float | None = None  # R of the probe's pressure (m); default two cells
+    pull_off_force_n: float = 0.0  # adhesion: the pull (N) that breaks the contact; 0 = none
 
     def __post_init__(self) -> None:
         require_finite_vector(self, "origin_m")
         if len(self.origin_m) != 2:
             raise ParamError("origin_m", "a FEM block is 2-D")
         require_positive(self, "width_m", "height_m", "thickness_m", "youngs_modulus_pa")
-        require_nonnegative(self, "damping_ns_per_m")
+        require_nonnegative(self, "damping_ns_per_m", "pull_off_force_n")
         require_positive(self, "probe_radius_m")
         if not 0.0 <= self.poisson_ratio < 0.5:
             raise ParamError("poisson_ratio", f"must be in [0, 0.5), got {self.poisson_ratio}")
@@ -280,6 +292,7 @@ class FemBlock(Effect):
         self._normals = tuple(f.normal for f in faces)
         self._tables = tuple((u0, 1.0 / step, tuple(q)) for u0, step, q in self.condensed.tables)
         self._b = params.damping_ns_per_m
+        self._pull_off = params.pull_off_force_n
         self.reset()
 
     def reset(self) -> None:
@@ -330,7 +343,8 @@ class FemBlock(Effect):
             depth, u, lo, hi = px - self._x0, py, self._y0, self._y1
         else:
             depth, u, lo, hi = self._x1 - px, py, self._y0, self._y1
-        if depth <= 0.0 or not lo <= u <= hi:  # out of the face, or slid off its end
+        if not lo <= u <= hi or (depth <= 0.0 and self._pull_off == 0.0):
+            # slid off the face's end, or out of a block without adhesion
             self._face, self._prev, self._load = None, (px, py), None
             return self._zero
         u0, inv_step, q = self._tables[face]
@@ -345,9 +359,17 @@ class FemBlock(Effect):
             else:
                 s -= j
         f = depth / (q[j] + s * (q[j + 1] - q[j]))
-        self._load = (face, u, f)
         nx, ny = self._normals[face]
-        fn = f - self._b * (v[0] * nx + v[1] * ny)
+        vn = v[0] * nx + v[1] * ny
+        if depth <= 0.0:  # adhesion: the surface stretched out with the tool pulls it back
+            if -f > self._pull_off:  # pulled off: the contact breaks
+                self._face, self._prev, self._load = None, (px, py), None
+                return self._zero
+            self._load = (face, u, f)
+            fn = f - self._b * vn if vn < 0.0 else f  # damping only against moving back in
+            return (fn * nx, fn * ny)
+        self._load = (face, u, f)
+        fn = f - self._b * vn
         if fn <= 0.0:
             return self._zero
         return (fn * nx, fn * ny)
