@@ -543,6 +543,25 @@ class TwinPantograph(DeviceModel):
         jc = self.jacobian(q)
         return jc.T @ self.joint_inertia(q) @ jc
 
+    def task_inertia_rows(self, q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
+        """``task_inertia(q)`` as three rows of plain floats (hot path)."""
+        rows = self.jacobian_floats(q)
+        out = [[0.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]]
+        for k, (panto, qi) in enumerate(((self.pantograph_a, q[0:2]), (self.pantograph_b, q[2:4]))):
+            (d00, d01), (d10, d11) = self.dynamics.mass_matrix(panto.links, qi)
+            j0, j1 = rows[2 * k], rows[2 * k + 1]
+            for i in range(3):
+                a0 = d00 * j0[i] + d10 * j1[i]  # (J^T D)[i][0]
+                a1 = d01 * j0[i] + d11 * j1[i]  # (J^T D)[i][1]
+                row = out[i]
+                for j in range(3):
+                    row[j] += a0 * j0[j] + a1 * j1[j]
+        return tuple(tuple(r) for r in out)  # type: ignore[return-value]
+
+    def hand_observer(self, q0: Sequence[float]) -> TwinObserver:
+        """A fresh eq (3) observer of both pantographs started at joints ``q0``."""
+        return TwinObserver(self, q0)
+
     # ---- statics: wrench, redundancy and the bar's internal force ----------------------
 
     def internal_force_torques(self, q: Sequence[float]) -> tuple[float, float, float, float]:

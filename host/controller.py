@@ -9,6 +9,13 @@ torque limit (all joints scaled by one factor so that no motor exceeds its limit
 passes ``now``. A device that carries its weight (HIPHAD) has its gravity torques (the HIPHAD
 paper, eq. (12)-(15)) added to the torques of the force, before the limit.
 
+A device with a hand-force observer (the twin pantograph: ``hand_observer``, the
+planar-environment paper's eq (3)) has it stepped every cycle with the joint angles and the
+torques last applied: ``hand`` (the hand's wrench on the handle) and ``handle_velocity``. A
+control ``law`` (``host.control.teleop``: interface control, a virtual slave, teleoperation)
+then replaces the scene's force at the tip: it returns the whole handle wrench, moment
+included.
+
 Safety: if anything non-finite comes out of the kinematics or the scene, or forward
 kinematics has no valid solution, the cycle commands zero and says why (``last_fault``);
 it never raises on the hot path.
@@ -21,9 +28,15 @@ from collections.abc import Callable, Sequence
 
 from devices.base import CountUnwrapper, DeviceError, DeviceModel
 from protocol.adc import monitor_currents
+from protocol.errors import HapticError
 
 NAN = float("nan")
 ZERO_VOLTS = (0.0, 0.0, 0.0, 0.0)
+#: a pause between samples longer than this restarts the hand-force observer (s): its
+#: explicit Euler step is stable for 2 pi bandwidth dt below about 0.5
+OBSERVER_RESTART_S = 0.005
+_NO_TURN = (NAN, NAN)
+_NO_SLAVE = (NAN,) * 6
 #: cut-off of the first-order filter on the finite-difference tip velocity
 DEFAULT_VELOCITY_CUTOFF_HZ = 100.0
 
@@ -87,8 +100,13 @@ class Controller:
         record: Callable[[tuple], object] | None = None,
         armed: bool = True,
         gravity_compensation: bool | None = None,
+        law=None,
     ) -> None:
         self.device = device
+        #: the control law that replaces the scene's force (None: direct rendering)
+        self.law = law
+        make_observer = getattr(device, "hand_observer", None)
+        self._make_observer = make_observer if callable(make_observer) else None
         #: add the device's gravity torques to every rendered force's torques (None: when the
         #: device carries its weight, ``carries_weight`` and ``gravity_torques``)
         self.gravity_compensation = gravity_compensation_for(device, gravity_compensation)
@@ -116,6 +134,8 @@ class Controller:
         self._pad = (0.0,) * (4 - self.n_joints)
         extra = device.task_dim - self.position_dim  # e.g. the twin pantograph's moment
         self._force_pad = (0.0,) * extra if extra else None
+        #: the task vector's coordinates beyond the position (the handle's angle), recorded
+        self._turns = extra > 0
         self._zero_force = (0.0,) * self.position_dim
         self._zero_torques = (0.0,) * self.n_joints
         self.armed = armed
@@ -144,6 +164,16 @@ class Controller:
         self.max_torques = [0.0] * self.n_joints
         self.last_fault: str | None = None
         self.faulted_cycles = 0
+        #: the full task vector (the twin pantograph's x, y, alpha)
+        self.pose: tuple[float, ...] = (NAN,) * self.device.task_dim
+        #: the rendered moment beyond ``force`` (N*m; the handle's), 0.0 when none
+        self.moment = 0.0
+        self._observer = None
+        #: the observer's hand wrench on the handle and handle velocity (NaN without one)
+        self.hand: tuple[float, ...] = (NAN, NAN, NAN)
+        self.handle_velocity: tuple[float, ...] = (NAN, NAN, NAN)
+        if self.law is not None:
+            self.law.reset()
 
     # ---- the two halves -------------------------------------------------------------------
 
@@ -166,6 +196,8 @@ class Controller:
         tip = tip_full if self._force_pad is None else tuple(tip_full[: self.position_dim])
         prev_t = self._prev_t
         dt = 0.0 if prev_t is None else now - prev_t
+        if self._make_observer is not None and not self._observe(q, dt):
+            return False
         if dt > 0.0:
             a = dt / (dt + self._velocity_tau_s)  # first-order low-pass of the difference
             old = zip(self.velocity, tip, self._prev_tip, strict=True)
@@ -173,8 +205,27 @@ class Controller:
         self._prev_tip = tip
         self._prev_t = now
         self.dt = dt
-        self.q, self.tip = q, tip
+        self.q, self.tip, self.pose = q, tip, tip_full
         self.sensed = True
+        return True
+
+    def _observe(self, q, dt: float) -> bool:
+        """Step the hand-force observer with the torques that acted since the last sample
+        (started, or restarted after a pause of ``OBSERVER_RESTART_S``, at ``q``)."""
+        obs = self._observer
+        try:
+            if obs is None or dt > OBSERVER_RESTART_S:
+                self._observer = self._make_observer(q)
+                self.hand = (0.0, 0.0, 0.0)
+                self.handle_velocity = (0.0, 0.0, 0.0)
+            elif dt > 0.0:
+                est = obs.step(q, self.torques, dt)
+                self.hand, self.handle_velocity = est.hand_wrench, est.handle_velocity
+        except DeviceError as exc:
+            self.last_fault = f"hand force observer: {exc}"
+            self._observer = None
+            self.sensed = False
+            return False
         return True
 
     def command_force(self, force: Sequence[float]) -> tuple[float, ...]:
@@ -188,6 +239,22 @@ class Controller:
         if not self.armed or self.box_fault:
             force = self._zero_force
         full_force = force if self._force_pad is None else (*force, *self._force_pad)
+        return self._command_task(tuple(force), full_force)
+
+    def command_wrench(self, wrench: Sequence[float]) -> tuple[float, ...]:
+        """The four amplifier volts for the whole task ``wrench`` (the twin pantograph's
+        (Fx, Fy, Mz): N, N, N*m), at the state last sensed; as ``command_force``."""
+        if not self.sensed:
+            return self._zero(self.last_fault or "no valid state sensed yet")
+        if len(wrench) != self.device.task_dim:
+            return self._zero(
+                f"wrench has {len(wrench)} components, the device has {self.device.task_dim}"
+            )
+        if not self.armed or self.box_fault:
+            wrench = (0.0,) * self.device.task_dim
+        return self._command_task(tuple(wrench[: self.position_dim]), tuple(wrench))
+
+    def _command_task(self, force: tuple[float, ...], full_force) -> tuple[float, ...]:
         try:
             tau = self.device.joint_torques(self.q, full_force)
         except DeviceError as exc:
@@ -200,7 +267,8 @@ class Controller:
             except DeviceError as exc:
                 return self._zero(f"gravity compensation: {exc}")
             tau = tuple([t + g for t, g in zip(tau, held, strict=True)])
-        return self._finish(tuple(force), tau)
+        self.moment = full_force[self.position_dim] if self._turns else 0.0
+        return self._finish(force, tau)
 
     def command_torques(self, torques: Sequence[float]) -> tuple[float, ...]:
         """The four amplifier volts for joint ``torques`` (N*m, or N for a prismatic joint),
@@ -209,6 +277,7 @@ class Controller:
             return self._zero(f"{len(torques)} torques given, the device has {self.n_joints}")
         if not self.armed or self.box_fault:
             torques = self._zero_torques
+        self.moment = 0.0
         return self._finish(self._zero_force, tuple(torques))
 
     def _finish(self, force: tuple[float, ...], tau) -> tuple[float, ...]:
@@ -246,6 +315,15 @@ class Controller:
         scene = self.scene
         if scene is None:
             return None
+        law = self.law
+        if law is not None:
+            try:
+                wrench = law.wrench(
+                    self.q, self.pose, self.handle_velocity, self.hand, self.dt, self.clamped
+                )
+            except HapticError as exc:  # a non-finite state, the slave refusing it
+                return self._zero(f"control law {law.name}: {exc}")
+            return self.command_wrench(wrench)
         return self.command_force(scene.force(self.tip, self.velocity, self.dt))
 
     def _zero(self, why: str | None) -> tuple[float, ...]:
@@ -253,6 +331,7 @@ class Controller:
         self.faulted_cycles += 1
         self.force = self._zero_force
         self.torques = self._zero_torques
+        self.moment = 0.0
         self.clamped = False
         if self._record is not None:
             self._record(self._row(self.force, self.torques))
@@ -286,4 +365,25 @@ class Controller:
         else:
             i4 = m4 = (nan, nan, nan, nan)
         t, rtt, period = self.t, self.rtt_us, self.period_error_us
-        return (t, *self.counts, *q4, *tip3, *f3, *t4, rtt, period, *i4, *m4)
+        if self._turns:
+            turn = (self.pose[self.position_dim], self.moment)
+        else:
+            turn = _NO_TURN
+        law = self.law
+        slave = law.columns if law is not None else _NO_SLAVE
+        return (
+            t,
+            *self.counts,
+            *q4,
+            *tip3,
+            *f3,
+            *t4,
+            rtt,
+            period,
+            *i4,
+            *m4,
+            *turn,
+            *self.hand,
+            *self.handle_velocity,
+            *slave,
+        )

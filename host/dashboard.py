@@ -287,6 +287,12 @@ def render(snapshot: LoopSnapshot) -> Frame:
     text.append(_num(math.sqrt(sum(f * f for f in finite)) if finite else math.nan, ".3f", 7))
     text.append("\n")
 
+    for label, values, unit in _observer_rows(s):
+        _label(text, label)
+        text.append(_vector_text(values), _VALUE)
+        text.append(f" {unit}", _DIM)
+        text.append("\n")
+
     limits = s.torque_limits
     units = joint_units(s)
     _label(text, "torque")
@@ -371,6 +377,8 @@ def format_summary(snapshot: LoopSnapshot) -> str:
     finite = [f for f in s.force if math.isfinite(f)]
     magnitude = math.sqrt(sum(f * f for f in finite)) if finite else math.nan
     lines.append(f"force (N): {vec(s.force, 1.0)}  |F| {_num(magnitude, '.3f', 0)}")
+    for label, values, unit in _observer_rows(s):
+        lines.append(f"{label} ({unit}): {_vector_text(values)}")
     units = joint_units(s)
     motors = _motor_limits(s)
     if not s.torques:
@@ -395,6 +403,30 @@ def format_summary(snapshot: LoopSnapshot) -> str:
         lines.append(entry)
     lines.append(f"clamped: {'yes' if s.clamped else 'no'}; fault: {s.fault or 'none'}")
     return "\n".join(lines)
+
+
+def _vector_text(values) -> str:
+    return "(" + ", ".join(_num(v, "+.3f", 0) for v in values) + ")"
+
+
+def _observer_rows(s: LoopSnapshot) -> list[tuple[str, tuple[float, ...], str]]:
+    """A handle's angle, the hand-force observer's estimates and a law's slave, when the
+    snapshot has them: (label, values, unit) rows."""
+    rows: list[tuple[str, tuple[float, ...], str]] = []
+    pose = getattr(s, "pose", ())
+    hand = getattr(s, "hand", ())
+    if hand and all(math.isfinite(v) for v in hand):
+        if len(pose) == 3:
+            rows.append(("pose", (pose[0] * 1e3, pose[1] * 1e3, pose[2] * 1e3), "mm, mrad"))
+        rows.append(("hand", tuple(hand), "N, N·m (observer)"))
+        v = getattr(s, "handle_velocity", ())
+        rows.append(("velocity", tuple(x * 1e3 for x in v), "mm/s, mrad/s (observer)"))
+    slave = getattr(s, "slave", ())
+    if len(slave) == 6:
+        controller = getattr(s, "controller", "")
+        rows.append(("slave", tuple(x * 1e3 for x in slave[:3]), f"mm, mrad ({controller})"))
+        rows.append(("env f_e", tuple(slave[3:]), "N, N·m"))
+    return rows
 
 
 # ---- the live display ---------------------------------------------------------------------

@@ -400,6 +400,8 @@ class HapticDevice:
         stability: str = "refuse",
         handle_signals: bool = True,
         rate_hz: float | None = None,
+        controller: str = "direct",
+        teleop: Any = None,
     ) -> RunResult:
         """Run the haptic loop over ``scene`` until ``duration_s`` is over, ``stop()`` is
         called, or (with ``handle_signals``) Ctrl-C / SIGTERM. ``scene``: a ``Scene``, an
@@ -419,15 +421,30 @@ class HapticDevice:
         reports ``rate_set_hz``, ``overruns`` and the absolute ``period_error_us``
         percentiles, and a recording the signed ``period_error_us`` of every cycle. None (the
         default): free-running, each command leaves as soon as the previous reply has been
-        computed."""
+        computed.
+
+        ``controller``: ``"direct"`` (the default) renders the scene's force at the tip;
+        ``"impedance"``, ``"two-channel"`` and ``"four-channel"`` (a device with a hand-force
+        observer and a dynamic model: the twin pantograph) shape the device to the target
+        tool by interface control and render the scene on a virtual slave block, fed straight
+        back or through Lawrence's teleoperation architecture (``host.control.teleop``), with
+        gains, target and slave from the teleoperation file ``teleop`` (None: the shipped
+        one, the planar-environment paper's values)."""
         core = self._check_open("run")
         rate_hz = check_rate(rate_hz)
+        from host.control.teleop import check_controller, make_law
+
+        check_controller(controller)
         if duration_s is not None:
             duration_s = _positive_seconds(duration_s, "duration_s")
         if stability not in ("refuse", "warn"):
             raise ConfigurationError(f"stability must be refuse or warn, got {stability!r}")
         dim = getattr(self.model, "position_dim", None) or self.model.task_dim
         built_scene = as_scene(scene, dim)
+        try:
+            law = make_law(controller, self.model, built_scene, teleop, rate_hz)
+        except DeviceError as exc:
+            raise ConfigurationError(str(exc)) from None
         recorder = None
         if record is not None:
             from host.recorder import Recorder
@@ -437,6 +454,7 @@ class HapticDevice:
                 metadata={
                     "device": self.device_name,
                     "scene": built_scene.name,
+                    "controller": controller,
                     "transport": self.transport,
                     "rx_bytes": self.rx.size,
                     "tx_bytes": self.tx.size,
@@ -448,7 +466,7 @@ class HapticDevice:
         self._running = True
         self._stepping = False
         try:
-            return await _Run(self, core, built_scene, recorder, stability, rate_hz).go(
+            return await _Run(self, core, built_scene, recorder, stability, rate_hz, law).go(
                 duration_s, handle_signals
             )
         finally:
@@ -606,6 +624,7 @@ class _Run:
         recorder,
         stability: str,
         rate_hz: float | None = None,
+        law=None,
     ):
         self.dev = dev
         #: the set rate of a fixed-rate run; None: free-running
@@ -621,6 +640,7 @@ class _Run:
             record=recorder.append if recorder is not None else None,
             armed=False,
             gravity_compensation=dev.gravity_compensation,
+            law=law,
         )
         self.faults: list[dict[str, Any]] = []
         self.warnings: list[str] = []
@@ -756,6 +776,11 @@ class _Run:
         then swap it in (the controller reads its scene once per cycle)."""
         from host.rendering.stability import check_stability
 
+        if self.controller.law is not None:
+            raise ConfigurationError(
+                f"scene not applied: the {self.controller.law.name} controller renders its "
+                "scene on the virtual slave; start a new run for another scene"
+            )
         with self._scene_lock:
             if self.judged is None:
                 raise ConfigurationError(
@@ -929,6 +954,11 @@ class _Run:
             device=dev.device_name,
             scene=self.scene.name,
             scene_version=self.scene_version,
+            pose=tuple(ctl.pose),
+            hand=tuple(ctl.hand),
+            handle_velocity=tuple(ctl.handle_velocity),
+            controller="direct" if ctl.law is None else ctl.law.name,
+            slave=tuple(ctl.law.columns) if ctl.law is not None else (),
         )
 
 

@@ -69,3 +69,13 @@ class LoopSnapshot:
     scene: str = ""
     #: bumped each time a scene is applied to the running loop (``HapticDevice.set_scene``)
     scene_version: int = 0
+    #: the whole task vector (the twin pantograph's x, y (m) and alpha (rad))
+    pose: tuple[float, ...] = ()
+    #: a hand-force observer's estimates (NaN without one): the hand's wrench on the handle
+    #: (N, N, N*m) and the handle's velocity (m/s, m/s, rad/s)
+    hand: tuple[float, ...] = ()
+    handle_velocity: tuple[float, ...] = ()
+    #: the control law (``direct``, ``impedance``, ``two-channel``, ``four-channel``)
+    controller: str = "direct"
+    #: a law's slave pose (m, m, rad) and environment wrench f_e (N, N, N*m); () for direct
+    slave: tuple[float, ...] = ()

@@ -44,7 +44,14 @@ from protocol.errors import ConfigurationError
 #: current monitors and MAX1203 ADC measured them (the row's sample: two cycles and the
 #: monitor's low-pass behind ``tau``; ``protocol.adc``), ``tau_meas0..3`` the
 #: joint torques of those currents (the SPBS paper's Fig. 19); NaN where the sample carries
-#: no ADC codes for the channel
+#: no ADC codes for the channel. For a device that turns its handle (the twin pantograph):
+#: ``tip_rz`` the handle's angle (rad) and ``force_mz`` the rendered moment (N*m); the hand
+#: force observer's estimates of the hand's wrench on the handle ``hand_fx, hand_fy, hand_mz``
+#: (N, N, N*m) and of the handle's velocity ``obs_vx, obs_vy, obs_wz`` (m/s, rad/s); and under
+#: a teleoperation or impedance controller the virtual slave's pose ``slave_x, slave_y,
+#: slave_rz`` (m, rad) and ``env_fx, env_fy, env_mz``, the wrench the slave applies to its
+#: environment (Lawrence's f_e: a transparent loop has hand_f = env_f); NaN where a device or
+#: controller has none
 RECORD_COLUMNS: tuple[str, ...] = (
     "t",
     "count0",
@@ -75,6 +82,20 @@ RECORD_COLUMNS: tuple[str, ...] = (
     "tau_meas1",
     "tau_meas2",
     "tau_meas3",
+    "tip_rz",
+    "force_mz",
+    "hand_fx",
+    "hand_fy",
+    "hand_mz",
+    "obs_vx",
+    "obs_vy",
+    "obs_wz",
+    "slave_x",
+    "slave_y",
+    "slave_rz",
+    "env_fx",
+    "env_fy",
+    "env_mz",
 )
 #: units of each column, for headers and plots
 RECORD_UNITS: dict[str, str] = {
@@ -88,6 +109,20 @@ RECORD_UNITS: dict[str, str] = {
     "period_error_us": "us",
     **{f"i_meas{i}": "A" for i in range(4)},
     **{f"tau_meas{i}": "N*m or N" for i in range(4)},
+    "tip_rz": "rad",
+    "force_mz": "N*m",
+    "hand_fx": "N",
+    "hand_fy": "N",
+    "hand_mz": "N*m",
+    "obs_vx": "m/s",
+    "obs_vy": "m/s",
+    "obs_wz": "rad/s",
+    "slave_x": "m",
+    "slave_y": "m",
+    "slave_rz": "rad",
+    "env_fx": "N",
+    "env_fy": "N",
+    "env_mz": "N*m",
 }
 #: value of the ``format`` metadata entry written first in every recording
 FORMAT_TAG = "hapticnet-recording 1"

@@ -39,7 +39,7 @@ def write_wall_push(path: Path, seconds: float = 4.0, rate_hz: float = 1000.0) -
             tau = (0.2 * fz, 0.0, -0.2 * fz, math.nan)
             counts = (i % 65536, 0, 0, 0)
             q = (z / 0.35, 0.0, 0.0, 0.35)
-            unmeasured = (math.nan,) * 8  # i_meas0..3, tau_meas0..3: a sample without ADC
+            unmeasured = (math.nan,) * 22  # i_meas0..3, tau_meas0..3 (no ADC) and the rest
             rec.append(
                 (t, *counts, *q, 0.35, 0.0, z, 0.0, 0.0, fz, *tau, 80.0 + i % 7, 1.5, *unmeasured)
             )

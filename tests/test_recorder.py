@@ -50,6 +50,9 @@ def make_row(i: int, t0: float = T0) -> tuple:
     tau = (1 / 3, -2 / 7, 1e-12 * i, float("nan"))
     i_meas = (0.5 + i / 4096, -1 / 7, float("nan"), float("nan"))
     tau_meas = (i / 8192, -3 / 11, float("nan"), float("nan"))
+    turn = (i / 1000.0, -0.125)  # tip_rz, force_mz
+    observer = (0.5 / 3, -i / 9, 1e-4 * i, 0.001 * i, -0.01, float("nan"))
+    slave = (-0.05 + i * 1e-6, 0.2, 1 / 7, float("nan"), 0.25, -1e-3)
     return (
         t,
         *counts,
@@ -61,6 +64,9 @@ def make_row(i: int, t0: float = T0) -> tuple:
         (i % 7 - 3) * 1.125,
         *i_meas,
         *tau_meas,
+        *turn,
+        *observer,
+        *slave,
     )
 
 
@@ -83,9 +89,17 @@ def test_the_format_is_defined_once_and_host_telemetry_re_exports_it() -> None:
     assert RECORD_COLUMNS[:5] == ("t", "count0", "count1", "count2", "count3")
     assert RECORD_COLUMNS[5:9] == ("q0", "q1", "q2", "q3")
     assert RECORD_COLUMNS[19:21] == ("rtt_us", "period_error_us")
-    assert RECORD_COLUMNS[21:] == (
+    assert RECORD_COLUMNS[21:29] == (
         *(f"i_meas{i}" for i in range(4)),
         *(f"tau_meas{i}" for i in range(4)),
+    )
+    assert RECORD_COLUMNS[29:] == (
+        "tip_rz",
+        "force_mz",
+        *(f"hand_{a}" for a in ("fx", "fy", "mz")),
+        *(f"obs_{a}" for a in ("vx", "vy", "wz")),
+        *(f"slave_{a}" for a in ("x", "y", "rz")),
+        *(f"env_{a}" for a in ("fx", "fy", "mz")),
     )
     assert set(RECORD_UNITS) == set(RECORD_COLUMNS) and RECORD_UNITS["period_error_us"] == "us"
 
@@ -123,7 +137,8 @@ def test_t_starts_at_zero_and_the_clock_start_is_kept(tmp_path: Path, suffix: st
     # the rest of the row is untouched, in the controller's order
     assert columns["count0"][1] == rows[1][1] and columns["rtt_us"][4] == rows[4][19]
     assert columns["period_error_us"][4] == rows[4][20]
-    assert columns["tau_meas1"][4] == rows[4][-3]
+    assert columns["tau_meas1"][4] == rows[4][26]
+    assert columns["env_mz"][4] == rows[4][-1]
     assert columns["q2"][3] == rows[3][7] and columns["tip_z"][2] == rows[2][11]
 
 
@@ -189,7 +204,7 @@ def test_append_does_no_formatting_or_io() -> None:
 
 def test_ints_and_numpy_scalars_are_stored_as_floats(tmp_path: Path) -> None:
     path = tmp_path / "r.csv"
-    row = (np.float64(0.5), 1, 2, 3, 65535, *([np.float32(0.25)] * 14), 80, -3, *([1] * 8))
+    row = (np.float64(0.5), 1, 2, 3, 65535, *([np.float32(0.25)] * 14), 80, -3, *([1] * 22))
     with Recorder(path, {}) as rec:
         rec.append(row)
     metadata, columns = read_recording(path)

@@ -13,6 +13,7 @@ from pathlib import Path
 
 import host
 from devices import DEFAULT_DEVICE, available_devices
+from devices.base import DeviceError
 from host.cli import CliError
 from host.commands.common import (
     add_das_arguments,
@@ -21,6 +22,7 @@ from host.commands.common import (
     secret_from_args,
     timeout_s,
 )
+from host.control.teleop import CONTROLLERS, DEFAULT_CONTROLLER, check_law
 from host.device import HapticDevice
 from host.drivers import available_drivers
 from host.pacing import check_rate
@@ -145,6 +147,23 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
         help="the address the live view binds to (default %(default)s: this machine only)",
     )
     p.add_argument(
+        "--controller",
+        choices=CONTROLLERS,
+        default=DEFAULT_CONTROLLER,
+        help="direct (default): the scene's force at the tip; impedance, two-channel, "
+        "four-channel (the twin pantograph, the planar-environment paper): interface control "
+        "to a target tool and the scene rendered on a virtual slave block, fed straight back "
+        "or through Lawrence's two- or four-channel teleoperation",
+    )
+    p.add_argument(
+        "--teleop",
+        type=Path,
+        default=None,
+        metavar="FILE",
+        help="teleoperation file of target tool, slave block and gains (default: the shipped "
+        "one, the paper's values; see docs/api.md)",
+    )
+    p.add_argument(
         "--gravity-compensation",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -189,6 +208,12 @@ async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: 
     """Open ``dev``, run the loop the arguments ask for, close it (zeros, release)."""
     dim = getattr(dev.model, "position_dim", None) or dev.model.task_dim
     scene = host.as_scene(args.scene, dim)  # a bad scene is refused before any connection
+    controller = getattr(args, "controller", DEFAULT_CONTROLLER)
+    teleop = getattr(args, "teleop", None)
+    try:  # and so is a controller the device cannot have, or a bad teleoperation file
+        teleop = check_law(controller, dev.model, teleop)
+    except DeviceError as exc:
+        raise CliError(str(exc)) from None
     if args.record is not None:  # and so is a recording that would overwrite a file
         check_recording_path(args.record, overwrite=args.force)
     async with dev:
@@ -201,6 +226,8 @@ async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: 
             overwrite=args.force,
             stability=args.stability,
             rate_hz=args.rate,
+            controller=controller,
+            teleop=teleop,
         )
         if not dashboard:
             return await run
