@@ -28,6 +28,10 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
     "soak": ("bench.soak", "the full-rate loop for minutes: memory slope and counters"),
     "loss": ("bench.loss", "loop rate at each kernel packet-loss level, in network namespaces"),
     "hiphad-gravity": ("bench.hiphad_gravity", "HIPHAD paper Figs 8-13: PID torques vs eq. (15)"),
+    "teleop": (
+        "bench.teleop",
+        "planar-environment paper Figs 8-9: two- and four-channel teleoperation tracking",
+    ),
     "planar3-control": (
         "bench.planar3_control",
         "planar-robot report's velocity PID and goto errors beside the report's",

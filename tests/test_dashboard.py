@@ -276,3 +276,25 @@ def test_without_per_joint_units_every_joint_is_in_newton_metres() -> None:
 def test_frame_with_per_joint_fields_fits_80_columns() -> None:
     text = text_of(SPBS, width=200)
     assert max(len(line.rstrip()) for line in text.splitlines()) <= 80
+
+
+def test_the_observer_and_the_slave_are_shown_when_the_loop_has_them() -> None:
+    """The twin pantograph: the handle's pose, the observer's hand wrench and handle
+    velocity; under a teleoperation controller the slave and the environment's force."""
+    twin = dataclasses.replace(
+        SNAP,
+        device="twin_pantograph",
+        pose=(-0.05, 0.2, 0.012),
+        hand=(0.25, -1.5, 0.004),
+        handle_velocity=(0.0, 0.031, -0.2),
+        controller="four-channel",
+        slave=(-0.0501, 0.2012, 0.010, 0.2, -1.25, 0.003),
+    )
+    for text in (text_of(twin), format_summary(twin)):
+        assert "-1.500" in line_with(text, "hand") and "observer" in line_with(text, "hand")
+        assert "+31.000" in line_with(text, "velocity")
+        assert "+201.200" in line_with(text, "slave") and "four-channel" in text
+        assert "-1.250" in line_with(text, "f_e")
+    assert max(len(line.rstrip()) for line in text_of(twin, width=200).splitlines()) <= 80
+    plain = text_of(SNAP) + format_summary(SNAP)  # no observer: nothing of it
+    assert "observer" not in plain and "slave" not in plain

@@ -26,7 +26,22 @@ def run_example(name: str, emu: EmulatorProcess, *args: str) -> subprocess.Compl
 
 def test_every_example_is_tested_here():
     scripts = {p.name for p in EXAMPLES.glob("*.py") if not p.name.startswith("_")}
-    assert scripts == {"custom_effect.py", "own_loop.py", "device_models.py", "custom_device.py"}
+    assert scripts == {
+        "custom_effect.py",
+        "own_loop.py",
+        "device_models.py",
+        "custom_device.py",
+        "teleoperation.py",
+    }
+
+
+def test_teleoperation_drives_the_slave_into_the_hole_with_the_users_gains():
+    with EmulatorProcess(["--device", "twin_pantograph", "--operator", "path:insertion"]) as emu:
+        r = run_example("teleoperation.py", emu, "--duration", "8")
+    assert r.returncode == 0, r.stderr
+    assert "completed" in r.stdout and "contact:" in r.stdout and "free:" in r.stdout
+    largest = float(r.stdout.split("largest environment force")[1].split()[0])
+    assert largest > 0.5  # the hand pushed the block onto the entrance and the back wall
 
 
 def test_custom_effect_snaps_the_tool_on_the_operators_path():

@@ -10,7 +10,8 @@ and a command f, M_t Xdd = F_h + f, the controller applies
 
 with F_h the observer's estimate of the hand force (the paper: "a measure of the hand force
 ... is required and is provided by the force/velocity observer"). The velocity-product terms
-C_c Xd are left out: at the experiments' handle speeds (below 0.2 m/s) they are below 0.05 N.
+C_c Xd are left out: at the experiments' handle speeds (up to 0.2 m/s and 2 rad/s) they stay
+below 0.07 N over the twin pantograph's workspace.
 A model error Delta M = M_device - M_c makes the device feel like M_t + Delta M (the
 observer then reads Delta M Xdd as hand force): the perceived mass is only as good as the
 dynamic model. A pure core: plain floats in and out.

@@ -45,7 +45,7 @@ class HandleSim:
 def close_loop(ctl: Controller, sim: HandleSim, hand, seconds: float, t0: float = 0.0):
     """Run the loop; returns (t, pose, velocity) per cycle."""
     out = []
-    n = int(round(seconds / DT))
+    n = round(seconds / DT)
     for k in range(n):
         t = t0 + k * DT
         ctl.cycle(sim.counts(), t)

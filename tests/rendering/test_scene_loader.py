@@ -18,6 +18,8 @@ SHIPPED = {
     "planar-block": 2,
     "pixel-grid": 2,
     "fixtures": 2,
+    "peg-in-hole": 2,
+    "sticky-block": 2,
 }
 
 

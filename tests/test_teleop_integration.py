@@ -1,0 +1,156 @@
+"""The planar-environment paper's architecture through the path a user takes: the emulated
+twin pantograph (``python -m das_emulator``, MuJoCo plant, a scripted operator), the host's
+``HapticDevice.run(controller=...)``, ``python -m host run --controller`` and
+``python -m bench teleop``."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+import host
+from devices import load_device
+from host.control.teleop import TELEOP_FILE
+from host.rendering.scene import Scene
+from host.testing import EmulatorProcess
+from runtime.recording import read_recording
+
+pytestmark = pytest.mark.integration
+
+TWIN = ["--device", "twin_pantograph"]
+
+
+def cli(module: str, *args: str, timeout: float = 120.0) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", module, *args], capture_output=True, text=True, timeout=timeout
+    )
+
+
+def teleop_file(tmp_path: Path, mass_kg: float, inertia_kgm2: float) -> Path:
+    text = TELEOP_FILE.read_text(encoding="utf-8").replace(
+        "[target]\nmass_kg = 2.0\ninertia_kgm2 = 0.0016",
+        f"[target]\nmass_kg = {mass_kg!r}\ninertia_kgm2 = {inertia_kgm2!r}",
+    )
+    assert f"mass_kg = {mass_kg!r}" in text
+    path = tmp_path / f"target-{mass_kg:g}.toml"
+    path.write_text(text, encoding="utf-8")
+    return path
+
+
+@pytest.mark.parametrize("ratio", [0.5, 10.0])
+async def test_the_emulated_device_feels_like_the_target_mass(tmp_path, ratio) -> None:
+    """The paper's range of perceived mass (one half to ten times the device's own) on the
+    emulated device: the emulated operator pushes the handle with a known force step along y
+    (``force:0,F,0@T0``) and interface control makes it accelerate as the target mass."""
+    twin = load_device("twin_pantograph")
+    own = float(twin.task_inertia(twin.home())[1, 1])
+    mass = ratio * own
+    force = min(0.8 * mass, 1.0)  # as in the pure test: within what the motors can oppose
+    start_s = 0.6  # after the stability guard's 500 cycles at 1 kHz
+    path = teleop_file(tmp_path, mass, 2.0 * float(twin.task_inertia(twin.home())[2, 2]))
+    record = tmp_path / "step.npz"
+    with EmulatorProcess([*TWIN, "--operator", f"force:0,{force!r},0@{start_s}"]) as emu:
+        async with host.connect(emu.das, device=twin, mgmt_port=emu.mgmt_port) as dev:
+            result = await dev.run(
+                Scene("free", 2, []),
+                duration_s=start_s + 0.4,
+                record=record,
+                controller="impedance",
+                teleop=path,
+                rate_hz=1000.0,
+                handle_signals=False,
+            )
+    assert result.ok, result.error
+    _, c = read_recording(record)
+    t = c["t"]
+    window = (t >= start_s + 0.12) & (t <= start_s + 0.38)
+    assert window.sum() > 150
+    accel = 2.0 * np.polyfit(t[window], c["tip_y"][window], 2)[0]
+    assert accel == pytest.approx(force / mass, rel=0.10)
+    # the observer in the loop: its hand force is the operator's, recorded every cycle
+    assert np.mean(c["hand_fy"][window]) == pytest.approx(force, rel=0.10, abs=0.02)
+    assert np.all(np.isfinite(c["hand_fx"])) and np.all(np.isfinite(c["obs_vy"]))
+
+
+def test_four_channel_from_the_command_line_records_the_slave(tmp_path) -> None:
+    """``host run --controller four-channel`` on the peg-in-hole with the insertion
+    operator: the recording holds the slave, which follows the master to the entrance."""
+    record = tmp_path / "four.csv"
+    with EmulatorProcess([*TWIN, "--operator", "path:insertion"]) as emu:
+        r = cli(
+            "host", "run", "--das", emu.das, "--mgmt-port", str(emu.mgmt_port),
+            "--device", "twin_pantograph", "--scene", "peg-in-hole",
+            "--controller", "four-channel", "--rate", "500", "--duration", "5",
+            "--record", str(record), "--json",
+        )  # fmt: skip
+    assert r.returncode == 0, r.stderr
+    meta, c = read_recording(record)
+    assert meta["controller"] == "four-channel"
+    slave = np.isfinite(c["slave_x"])
+    assert slave.all()
+    # master and slave stay together within a few millimetres, and the slave reaches the
+    # entrance (its bottom face at y = 0.190 m: centre at 0.2005) while the hand presses
+    gap = np.hypot(c["tip_x"] - c["slave_x"], c["tip_y"] - c["slave_y"])
+    assert np.max(gap) < 0.006
+    assert np.min(c["slave_y"]) < 0.2010
+    assert np.max(np.hypot(c["env_fx"], c["env_fy"])) > 0.3
+    assert math.isfinite(float(np.nanmax(np.abs(c["force_mz"]))))
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        (["--controller", "four-channel"], "device 'spbs' has none"),
+        (["--controller", "three-channel"], "invalid choice"),
+        (
+            [
+                "--device",
+                "twin_pantograph",
+                "--scene",
+                "peg-in-hole",
+                "--controller",
+                "two-channel",
+                "--teleop",
+                "/no.toml",
+            ],
+            "does not exist",
+        ),
+    ],
+)
+def test_bad_controller_choices_are_one_line_and_exit_2(args, message) -> None:
+    """Refused before any connection (no box listens at the address)."""
+    r = cli("host", "run", "--das", "127.0.0.1:9", *args, "--duration", "1")
+    assert r.returncode == 2, r.stderr
+    assert message in r.stderr
+    if "invalid choice" not in message:  # argparse's own refusal shows the usage first
+        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+
+
+def test_the_benchmark_writes_its_json_rows(tmp_path) -> None:
+    """``python -m bench teleop``, one task and both of the paper's architectures."""
+    out = tmp_path / "teleop.json"
+    r = cli("bench", "teleop", "--tasks", "prodding", "--json", str(out), timeout=300)
+    assert r.returncode == 0, r.stderr + r.stdout
+    rows = json.loads(out.read_text())
+    keys = {"architecture", "task", "phase", "position_error_mm", "angle_error_mrad",
+            "force_error_n", "moment_error_nm", "rate_hz"}  # fmt: skip
+    assert {(x["architecture"], x["phase"]) for x in rows} == {
+        (a, p) for a in ("two-channel", "four-channel") for p in ("free", "contact")
+    }
+    for row in rows:
+        assert keys <= set(row) and row["task"] == "prodding"
+        assert row["samples"] > 100, row
+        assert all(math.isfinite(row[k]) for k in keys - {"architecture", "task", "phase"})
+        assert row["rate_hz"] > 300
+    assert "RMS tracking errors" in r.stdout
+
+
+def test_the_benchmark_refuses_unknown_tasks() -> None:
+    r = cli("bench", "teleop", "--tasks", "juggling")
+    assert r.returncode == 2 and "juggling" in r.stderr
