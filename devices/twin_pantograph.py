@@ -344,12 +344,10 @@ class TwinObserver:
         eb = self.observers[1].step(q[2:4], tau[2:4], dt)
         qdot = ea.joint_velocity + eb.joint_velocity
         hand_torque = ea.hand_torque + eb.hand_torque
-        xdot = self.device.tip_jacobian(q) @ np.asarray(qdot)
-        wrench = self.device.wrench(q, hand_torque)
         return TwinEstimate(
             joint_velocity=qdot,
-            handle_velocity=(float(xdot[0]), float(xdot[1]), float(xdot[2])),
-            hand_wrench=wrench,
+            handle_velocity=self.device.handle_velocity(q, qdot),
+            hand_wrench=self.device.wrench(q, hand_torque),
             hand_torque=hand_torque,
         )
 
@@ -483,6 +481,22 @@ class TwinPantograph(DeviceModel):
         r2 = dx * dx + dy * dy
         normal = np.array([-dy, dx]) / r2  # d alpha / d(P_B - P_A)
         return np.vstack([np.hstack([0.5 * ja, 0.5 * jb]), np.hstack([-normal @ ja, normal @ jb])])
+
+    def handle_velocity(
+        self, q: Sequence[float], qdot: Sequence[float]
+    ) -> tuple[float, float, float]:
+        """``tip_jacobian(q) @ qdot`` in plain floats (hot path): the mid-point's velocity is
+        the mean of the bar ends' J_A qdot_A and J_B qdot_B, the bar's rate their difference
+        across the bar, e_perp . (v_B - v_A) / |P_B - P_A|."""
+        (xa, ya), (xb, yb) = self.bar_ends(q)
+        va = _mat_vec(self.pantograph_a.jacobian(q[0], q[1]), qdot[0:2])
+        vb = _mat_vec(self.pantograph_b.jacobian(q[2], q[3]), qdot[2:4])
+        dx, dy = xb - xa, yb - ya
+        r2 = dx * dx + dy * dy
+        if r2 == 0.0:
+            raise NoValidSolutionError("twin pantograph: the bar ends coincide")
+        omega = (-dy * (vb[0] - va[0]) + dx * (vb[1] - va[1])) / r2
+        return (0.5 * (va[0] + vb[0]), 0.5 * (va[1] + vb[1]), omega)
 
     def _unit_bar(self, q: Sequence[float]) -> tuple[float, float]:
         (xa, ya), (xb, yb) = self.bar_ends(q)

@@ -398,3 +398,14 @@ def test_twin_observer_on_a_trajectory_with_coarse_encoders(twin: TwinPantograph
     print("hand wrench mean", wrenches.mean(axis=0), "std", wrenches.std(axis=0))
     assert np.all(rms_err < 0.2 * rms_speed)
     np.testing.assert_allclose(wrenches.mean(axis=0), hand, rtol=0.03)
+
+
+def test_the_handle_velocity_is_the_tip_jacobian_in_plain_floats() -> None:
+    """What the observer in the loop uses every cycle: ``tip_jacobian(q) @ qdot``."""
+    twin = load_device("twin_pantograph")
+    rng = np.random.default_rng(11)
+    for q in twin.sample_joints(rng, 30):
+        qdot = rng.normal(size=4)
+        got = twin.handle_velocity(q, qdot)
+        assert all(isinstance(v, float) for v in got)
+        np.testing.assert_allclose(got, twin.tip_jacobian(q) @ qdot, atol=1e-12)
