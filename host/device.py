@@ -758,6 +758,19 @@ class _Run:
         while core.stats.cycles < STABILITY_CHECK_AFTER_CYCLES:
             await asyncio.sleep(0.01)
         rate, which = self._guard_rate(core.stats.rate_hz)
+        law = self.controller.law
+        if law is not None and callable(getattr(law, "slave_findings", None)):
+            # the scene acts on the simulated slave, not on the device: judge its contacts
+            # at the slave's step; the channels' gains are the controller's design
+            problems = law.slave_findings(self.scene)
+            if problems and self.stability == "refuse":
+                self.refusal = f"scene refused for the virtual slave: {'; '.join(problems)}"
+                stop.set()
+                return
+            self.warnings.extend(f"virtual slave: {p}" for p in problems)
+            self.judged = (rate, which)
+            self.controller.armed = True
+            return
         with self._scene_lock:  # a scene applied meanwhile waits for the verdict
             findings = check_stability(self.scene, rate)
             self.warnings.extend(findings.notes)  # effects the guard could not judge
@@ -959,6 +972,7 @@ class _Run:
             handle_velocity=tuple(ctl.handle_velocity),
             controller="direct" if ctl.law is None else ctl.law.name,
             slave=tuple(ctl.law.columns) if ctl.law is not None else (),
+            objects=tuple(ctl.law.outlines()) if ctl.law is not None else (),
         )
 
 

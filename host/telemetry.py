@@ -79,3 +79,6 @@ class LoopSnapshot:
     controller: str = "direct"
     #: a law's slave pose (m, m, rad) and environment wrench f_e (N, N, N*m); () for direct
     slave: tuple[float, ...] = ()
+    #: what the live view draws beside the device, each {"kind", "points" (m), "label", ...}:
+    #: a controller's slave block, say
+    objects: tuple[dict, ...] = ()

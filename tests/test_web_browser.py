@@ -142,3 +142,39 @@ def test_a_refused_scene_shows_its_reason_and_the_loop_keeps_its_scene(page):
     assert "stiffness" in status and "keeps its scene" in status
     assert get_json(page.demo_url + "api/snapshot")["scene_version"] == before
     assert not page.errors, page.errors
+
+
+def test_a_teleoperated_slave_is_drawn_beside_the_twin_pantograph():
+    """``host demo --controller four-channel`` on the twin pantograph: the page draws the
+    master's and the slave's blocks, and the slave moves into the hole with the operator."""
+    profile = tempfile.mkdtemp(prefix="hapticnet-chromium-")
+    args = ("--device", "twin_pantograph", "--scene", "peg-in-hole", "--controller",
+            "four-channel", "--operator", "path:insertion", "--rate", "500")  # fmt: skip
+    with WebDemo(*args, duration_s=30.0) as demo, sync_api.sync_playwright() as pw:
+        wait_for(lambda: get_json(demo.url + "api/snapshot")["cycles"] > 600, 15.0, "the loop")
+        try:
+            browser = pw.chromium.launch_persistent_context(
+                profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True
+            )
+        except sync_api.Error as exc:
+            pytest.skip(f"Chromium at {CHROMIUM} does not start: {str(exc).splitlines()[0]}")
+        try:
+            p = browser.new_page()
+            errors: list[str] = []
+            p.on("pageerror", lambda e: errors.append(str(e)))
+            p.goto(demo.url)
+            p.wait_for_function("window.hapticView && window.hapticView.received > 3")
+            assert "twin_pantograph" in p.inner_text("#device")
+            labels = p.evaluate("window.hapticView.last.objects.map(o => o.label)")
+            assert labels == ["master", "slave"]
+            lowest = [p.evaluate("window.hapticView.last.objects[1].points[0][1]")]
+
+            def slave_went_down() -> bool:
+                lowest.append(p.evaluate("window.hapticView.last.objects[1].points[0][1]"))
+                return min(lowest) < 0.205  # its top corner: the centre below 0.1945 m
+
+            wait_for(slave_went_down, 12.0, "the slave to go into the hole")
+            assert not errors, errors
+        finally:
+            browser.close()
+            shutil.rmtree(profile, ignore_errors=True)

@@ -21,6 +21,7 @@ paper's values, SI units): ``load_teleop_params``.
 
 from __future__ import annotations
 
+import math
 import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
@@ -195,6 +196,14 @@ class ControlLaw:
     def reset(self) -> None:
         """Forget the run's history (the next ``wrench`` starts afresh)."""
 
+    def outlines(self) -> list[dict]:
+        """What the live view draws beside the device (``LoopSnapshot.objects``): the
+        slave's block as a closed polyline (m); nothing before the first cycle."""
+        c = self.columns
+        if not all(math.isfinite(v) for v in c[:3]):
+            return []
+        return [block_outline(self.params.slave, c[:3], "slave", "#ff9f40")]
+
     def wrench(
         self,
         q: Sequence[float],
@@ -205,6 +214,16 @@ class ControlLaw:
         clamped: bool,
     ) -> tuple[float, float, float]:
         raise NotImplementedError
+
+
+def block_outline(slave: SlaveSettings, pose, label: str, colour: str) -> dict:
+    """The block of ``slave``'s size at ``pose`` (x, y, alpha) as a closed polyline."""
+    x, y, a = pose
+    c, s = math.cos(a), math.sin(a)
+    hl, hw = 0.5 * slave.length_m, 0.5 * slave.width_m
+    corners = [(hl, hw), (-hl, hw), (-hl, -hw), (hl, -hw), (hl, hw)]
+    points = [[x + c * u - s * v, y + s * u + c * v] for u, v in corners]
+    return {"kind": "polyline", "points": points, "label": label, "colour": colour, "width": 2}
 
 
 def _slave_block(params: TeleopParams):
@@ -231,6 +250,12 @@ class ImpedanceLaw(ControlLaw):
 
     def reset(self) -> None:
         self.contacts.reset()
+
+    def outlines(self) -> list[dict]:
+        c = self.columns
+        if not all(math.isfinite(v) for v in c[:3]):
+            return []
+        return [block_outline(self.params.slave, c[:3], "tool", "#9fd0ff")]
 
     def wrench(self, q, pose, velocity, hand, dt, clamped):
         env = self.contacts.wrench(pose, velocity, dt)
@@ -264,11 +289,49 @@ class TeleopLaw(ControlLaw):
         self._slave_cls = VirtualSlave
         self._contacts = BodyContacts(scene, self._block.length_m, self._block.width_m)
         self.slave = None
+        self._master: tuple[float, float, float] | None = None
         self._carry = 0.0
         self._env = (0.0, 0.0, 0.0)  # the environment's wrench on the slave, last step
 
+    #: the slave's contacts must keep omega h below this (semi-implicit Euler is stable up to 2)
+    SLAVE_STABILITY_MARGIN = 1.0
+
+    def slave_findings(self, scene) -> list[str]:
+        """The stability guard's check when the scene acts on the slave, not on the device:
+        each effect's declared stiffness K on the slave's corners (all four on one effect,
+        each with the block's least effective mass there, 1 / (1/m + r^2/I)) must keep the
+        contact's omega = sqrt(4 K / m_eff) times the slave's step h below
+        ``SLAVE_STABILITY_MARGIN``. The device feels the slave through the channels, whose
+        gains are the controller's design (Lawrence: for any passive environment)."""
+        s = self.params.slave
+        r2 = 0.25 * (s.length_m**2 + s.width_m**2)
+        m_eff = 1.0 / (1.0 / s.mass_kg + r2 / s.inertia_kgm2)
+        h = self.step_s
+        out = []
+        for effect in getattr(scene, "effects", ()):
+            k = effect.stiffness_n_per_m
+            if k is None or not k > 0.0:
+                continue
+            wh = math.sqrt(4.0 * k / m_eff) * h
+            if wh >= self.SLAVE_STABILITY_MARGIN:
+                k_max = (self.SLAVE_STABILITY_MARGIN / h) ** 2 * m_eff / 4.0
+                out.append(
+                    f"{type(effect).__name__} {effect.name!r}: K = {k:g} N/m on the "
+                    f"{s.mass_kg:g} kg slave at its {1e3 * h:g} ms step gives omega h = "
+                    f"{wh:.2f} (at most {self.SLAVE_STABILITY_MARGIN:g}); lower K below "
+                    f"{k_max:.0f} N/m or the slave's step_s"
+                )
+        return out
+
+    def outlines(self) -> list[dict]:
+        out = super().outlines()
+        if out and self._master is not None:
+            out.insert(0, block_outline(self.params.slave, self._master, "master", "#9fd0ff"))
+        return out
+
     def reset(self) -> None:
         self.slave = None
+        self._master = None
         self._carry = 0.0
         self._env = (0.0, 0.0, 0.0)
         self._contacts.reset()
@@ -288,6 +351,7 @@ class TeleopLaw(ControlLaw):
             master[i] = out.master
             control[i] = out.slave
         self._advance(slave, control, dt)
+        self._master = (pose[0], pose[1], pose[2])
         sp = slave.pose
         env = self._env
         self.columns = (sp[0], sp[1], sp[2], -env[0], -env[1], -env[2])

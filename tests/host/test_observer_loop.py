@@ -150,3 +150,43 @@ def test_a_law_that_refuses_its_input_zeroes_the_command_and_says_why() -> None:
     sim = HandleSim(twin)
     assert ctl.cycle(sim.counts(), 0.0) == (0.0, 0.0, 0.0, 0.0)
     assert "control law four-channel" in ctl.last_fault and "finite" in ctl.last_fault
+
+
+def test_the_live_view_gets_the_master_and_slave_blocks_as_outlines() -> None:
+    twin = load_device("twin_pantograph")
+    law = make_law("two-channel", twin, free_space())
+    assert law.outlines() == []  # nothing before the first cycle
+    ctl = Controller(twin, free_space(), law=law)
+    sim = HandleSim(twin)
+    close_loop(ctl, sim, lambda t: (0.0, 0.0, 0.0), 0.01)
+    master, slave = law.outlines()
+    assert (master["label"], slave["label"]) == ("master", "slave")
+    pts = np.array(slave["points"])
+    assert slave["kind"] == "polyline" and len(pts) == 5 and np.allclose(pts[0], pts[-1])
+    x, y, _ = law.slave.pose
+    np.testing.assert_allclose(pts[:4].mean(axis=0), (x, y), atol=1e-12)
+    sides = np.linalg.norm(np.diff(pts, axis=0), axis=1)
+    np.testing.assert_allclose(sides, [0.042, 0.021, 0.042, 0.021], atol=1e-12)
+    tool = make_law("impedance", twin, free_space())
+    ctl = Controller(twin, free_space(), law=tool)
+    close_loop(ctl, HandleSim(twin), lambda t: (0.0, 0.0, 0.0), 0.01)
+    assert [o["label"] for o in tool.outlines()] == ["tool"]
+
+
+def test_the_guard_judges_a_teleoperated_scene_on_the_slave() -> None:
+    """The scene acts on the simulated slave: its contacts are judged at the slave's step
+    (the shipped scenes pass with a wide margin), not against the device's damping."""
+    from host.rendering.contacts import PlaneParams, PlaneWall
+    from host.rendering.scene import load_scene
+
+    twin = load_device("twin_pantograph")
+    for name in ("peg-in-hole", "sticky-block"):
+        law = make_law("four-channel", twin, load_scene(name, dim=2), rate_hz=500.0)
+        assert law.step_s == 0.002 and law.slave_findings(load_scene(name, dim=2)) == []
+    stiff = Scene("stiff", 2, [PlaneWall(PlaneParams((0.0, 0.19), (0.0, 1.0), 2.0e5), 2)])
+    law = make_law("two-channel", twin, stiff, rate_hz=500.0)
+    (finding,) = law.slave_findings(stiff)
+    assert "omega h" in finding and "lower K below" in finding
+    k_max = float(finding.split("lower K below ")[1].split()[0])
+    ok = Scene("ok", 2, [PlaneWall(PlaneParams((0.0, 0.19), (0.0, 1.0), 0.99 * k_max), 2)])
+    assert law.slave_findings(ok) == []
