@@ -302,14 +302,36 @@ PAGE_PRIORITIES = {
 }
 
 
+#: prctl(2) option and capability(7) number: drop a capability from the bounding set
+_PR_CAPBSET_DROP = 24
+_CAP_SYS_NICE = 23
+
+
+def drop_priority_raising() -> bool:
+    """Drop CAP_SYS_NICE from this process's bounding set, so that the programs it starts
+    from now on (the browser) cannot raise their threads' priority above what they inherit.
+    Chromium sets its compositor and I/O threads to nice -8 and others to nice 0 where it
+    may, which a root process may: then a browser started at nice 19 competes with the box
+    at the box's own priority and above. A user's browser on a desktop has no such
+    capability. False where the bounding set cannot be changed (not root): there the
+    browser could not raise its priority anyway."""
+    import ctypes
+
+    libc = ctypes.CDLL(None, use_errno=True)
+    return libc.prctl(_PR_CAPBSET_DROP, _CAP_SYS_NICE, 0, 0, 0) == 0
+
+
 def lower_priority(priority: str) -> None:
     """This process at ``priority`` (a key of ``PAGE_PRIORITIES``), before it starts the
     page's processes: they inherit it (a browser's children all run below the loop and the
-    box, which keep the normal priority)."""
+    box, which keep the normal priority), and cannot raise it again
+    (``drop_priority_raising``)."""
     if priority == "idle":
         os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
     elif priority == "nice":
         os.nice(19)
+    if priority != "normal":
+        drop_priority_raising()
 
 
 def _tree(root: int) -> dict[int, list[str]]:
