@@ -191,3 +191,20 @@ def test_help_texts_cite_nothing_a_user_does_not_have():
         lowered = text.lower()
         for banned in ("issue", "performance.md", "../shared", "seed 0", "seed-0", "the seed"):
             assert banned not in lowered, (banned, text)
+
+
+@pytest.mark.skipif(os.geteuid() != 0, reason="only root can raise a priority it inherited")
+def test_a_page_started_below_the_loop_cannot_raise_its_priority_again():
+    """``bench loop --page``: what the page's process starts (the browser) keeps the low
+    priority it inherits, even as root (Chromium raises its threads where it may)."""
+    child = (
+        "import os, subprocess, sys\n"
+        "from bench.loop import lower_priority\n"
+        "lower_priority('nice')\n"
+        "r = subprocess.run([sys.executable, '-c', 'import os; os.setpriority(os.PRIO_PROCESS,"
+        " 0, -8)'], capture_output=True, text=True)\n"
+        "print('refused' if 'PermissionError' in r.stderr else 'raised', os.nice(0))\n"
+    )
+    r = subprocess.run([sys.executable, "-c", child], capture_output=True, text=True, timeout=30)
+    assert r.returncode == 0, r.stderr
+    assert r.stdout.split() == ["refused", "19"]
