@@ -144,24 +144,18 @@ def test_a_refused_scene_shows_its_reason_and_the_loop_keeps_its_scene(page):
     assert not page.errors, page.errors
 
 
-def test_a_teleoperated_slave_is_drawn_beside_the_twin_pantograph():
+def test_a_teleoperated_slave_is_drawn_beside_the_twin_pantograph(page):
     """``host demo --controller four-channel`` on the twin pantograph: the page draws the
-    master's and the slave's blocks, and the slave moves into the hole with the operator."""
-    profile = tempfile.mkdtemp(prefix="hapticnet-chromium-")
+    master's and the slave's blocks, and the slave moves into the hole with the operator.
+    (A second tab of the module's browser: one Playwright per process.)"""
     args = ("--device", "twin_pantograph", "--scene", "peg-in-hole", "--controller",
             "four-channel", "--operator", "path:insertion", "--rate", "500")  # fmt: skip
-    with WebDemo(*args, duration_s=30.0) as demo, sync_api.sync_playwright() as pw:
+    with WebDemo(*args, duration_s=30.0) as demo:
         wait_for(lambda: get_json(demo.url + "api/snapshot")["cycles"] > 600, 15.0, "the loop")
+        p = page.context.new_page()
+        errors: list[str] = []
+        p.on("pageerror", lambda e: errors.append(str(e)))
         try:
-            browser = pw.chromium.launch_persistent_context(
-                profile, executable_path=CHROMIUM, args=CHROMIUM_ARGS, headless=True
-            )
-        except sync_api.Error as exc:
-            pytest.skip(f"Chromium at {CHROMIUM} does not start: {str(exc).splitlines()[0]}")
-        try:
-            p = browser.new_page()
-            errors: list[str] = []
-            p.on("pageerror", lambda e: errors.append(str(e)))
             p.goto(demo.url)
             p.wait_for_function("window.hapticView && window.hapticView.received > 3")
             assert "twin_pantograph" in p.inner_text("#device")
@@ -176,5 +170,4 @@ def test_a_teleoperated_slave_is_drawn_beside_the_twin_pantograph():
             wait_for(slave_went_down, 12.0, "the slave to go into the hole")
             assert not errors, errors
         finally:
-            browser.close()
-            shutil.rmtree(profile, ignore_errors=True)
+            p.close()
