@@ -278,7 +278,7 @@ def measure(
 
 # ---- the live view's cost: with and without a page (--page) ------------------------------------
 
-#: the page's Chromium: headless, offline, no GPU (as in tests/test_web_browser.py)
+#: the page's Chromium: headless, offline, no GPU (the browser tests use the same)
 CHROMIUM_ARGS = [
     "--headless",
     "--no-sandbox",

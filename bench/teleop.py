@@ -52,7 +52,6 @@ MAX_OVERRUN_SHARE = 0.05
 CONTACT_N = 0.02
 #: the task program runs this long past its last waypoint (s)
 TAIL_S = 0.5
-PHASES = ("free", "contact")
 
 
 @dataclass(frozen=True, slots=True)
@@ -261,13 +260,17 @@ STEP_AT_S = 0.6
 FIT_WINDOW_S = (0.12, 0.38)
 
 
-def _teleop_file(workdir: Path, mass_kg: float, inertia_kgm2: float) -> Path:
+def teleop_file_with_target(workdir: Path, mass_kg: float, inertia_kgm2: float) -> Path:
+    """A copy of the shipped teleoperation file in ``workdir`` with another target tool."""
     from host.control.teleop import TELEOP_FILE
 
+    mass_kg, inertia_kgm2 = float(mass_kg), float(inertia_kgm2)
     text = TELEOP_FILE.read_text(encoding="utf-8").replace(
         "[target]\nmass_kg = 2.0\ninertia_kgm2 = 0.0016",
         f"[target]\nmass_kg = {mass_kg!r}\ninertia_kgm2 = {inertia_kgm2!r}",
     )
+    if f"mass_kg = {mass_kg!r}" not in text:
+        raise RuntimeError(f"{TELEOP_FILE}: no [target] table to change")
     path = workdir / f"target-{mass_kg:.6g}-{inertia_kgm2:.6g}.toml"
     path.write_text(text, encoding="utf-8")
     return path
@@ -314,7 +317,7 @@ def perceived_mass(workdir: Path, progress=None) -> list[dict]:
                 inertias = (2.0 * float(own[1, 1]), target)
             wrench = [0.0, 0.0, 0.0]
             wrench[index] = step
-            teleop = _teleop_file(workdir, *inertias)
+            teleop = teleop_file_with_target(workdir, *inertias)
             record = workdir / f"step-{axis}-{ratio:g}.npz"
             spec = "force:" + ",".join(f"{w!r}" for w in wrench) + f"@{STEP_AT_S}"
             with EmulatorProcess(["--device", "twin_pantograph", "--operator", spec]) as emu:

@@ -9,14 +9,13 @@ import json
 import math
 import subprocess
 import sys
-from pathlib import Path
 
 import numpy as np
 import pytest
 
 import host
+from bench.teleop import teleop_file_with_target
 from devices import load_device
-from host.control.teleop import TELEOP_FILE
 from host.rendering.scene import Scene
 from host.testing import EmulatorProcess
 from runtime.recording import read_recording
@@ -32,17 +31,6 @@ def cli(module: str, *args: str, timeout: float = 120.0) -> subprocess.Completed
     )
 
 
-def teleop_file(tmp_path: Path, mass_kg: float, inertia_kgm2: float) -> Path:
-    text = TELEOP_FILE.read_text(encoding="utf-8").replace(
-        "[target]\nmass_kg = 2.0\ninertia_kgm2 = 0.0016",
-        f"[target]\nmass_kg = {mass_kg!r}\ninertia_kgm2 = {inertia_kgm2!r}",
-    )
-    assert f"mass_kg = {mass_kg!r}" in text
-    path = tmp_path / f"target-{mass_kg:g}.toml"
-    path.write_text(text, encoding="utf-8")
-    return path
-
-
 @pytest.mark.parametrize("ratio", [0.5, 10.0])
 async def test_the_emulated_device_feels_like_the_target_mass(tmp_path, ratio) -> None:
     """The paper's range of perceived mass (one half to ten times the device's own) on the
@@ -53,7 +41,8 @@ async def test_the_emulated_device_feels_like_the_target_mass(tmp_path, ratio) -
     mass = ratio * own
     force = min(0.8 * mass, 1.0)  # as in the pure test: within what the motors can oppose
     start_s = 0.6  # after the stability guard's 500 cycles at 1 kHz
-    path = teleop_file(tmp_path, mass, 2.0 * float(twin.task_inertia(twin.home())[2, 2]))
+    inertia = 2.0 * float(twin.task_inertia(twin.home())[2, 2])
+    path = teleop_file_with_target(tmp_path, mass, inertia)
     record = tmp_path / "step.npz"
     with EmulatorProcess([*TWIN, "--operator", f"force:0,{force!r},0@{start_s}"]) as emu:
         async with host.connect(emu.das, device=twin, mgmt_port=emu.mgmt_port) as dev:

@@ -19,6 +19,9 @@ sync_api = pytest.importorskip(
     "playwright.sync_api", reason="the browser tests need Playwright (pip install -e '.[test]')"
 )
 
+# headless, offline, no GPU (WebGL through SwiftShader where it has it; the page falls back
+# to its 2-D view without it): the browser ``bench loop --page browser`` measures
+from bench.loop import CHROMIUM_ARGS  # noqa: E402
 from tests.test_web_server import WebDemo, armed, get_json, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.integration
@@ -31,22 +34,6 @@ if CHROMIUM is None:
         "no Chromium to drive (apt-get install chromium, or set HAPTICNET_CHROMIUM)",
         allow_module_level=True,
     )
-
-#: headless, offline, no GPU (WebGL through SwiftShader where it has it; the page falls back
-#: to its 2-D view without it)
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
 
 
 @pytest.fixture(scope="module")

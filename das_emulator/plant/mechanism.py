@@ -402,13 +402,17 @@ class Plant:
             q[j] = x + h * v_new
         self._steps += 1
 
-    def _hand(self, target: Sequence[float], h: float):
-        """The hand's joint torques J^T F and the diagonals of its joint stiffness and
-        damping (J^T K J, J^T D J), for the implicit part of the step."""
+    def _tick_kinematics(self) -> None:
+        """Recompute the tip and its Jacobian every ``kinematics_period_s`` of hand steps."""
         self._kin_countdown -= 1
         if self._kin_countdown <= 0:
             self._refresh_kinematics()  # keeps the last valid values on failure
             self._kin_countdown = self._kin_every
+
+    def _hand(self, target: Sequence[float], h: float):
+        """The hand's joint torques J^T F and the diagonals of its joint stiffness and
+        damping (J^T K J, J^T D J), for the implicit part of the step."""
+        self._tick_kinematics()
         qd = self._qd
         dq = list(map(sub, self._q, self._q_ref))
         prev = self._target_prev
@@ -443,10 +447,7 @@ class Plant:
     def _push(self, force: Sequence[float]) -> list[float]:
         """The joint torques J^T F of a pure hand force (one value per task axis), saturated
         at the hand's maximum force: no stiffness or damping for the implicit part."""
-        self._kin_countdown -= 1
-        if self._kin_countdown <= 0:
-            self._refresh_kinematics()  # keeps the last valid values on failure
-            self._kin_countdown = self._kin_every
+        self._tick_kinematics()
         f = [float(x) for x in force]
         norm2 = sum(x * x for x in f)
         fmax = self._max_force

@@ -268,7 +268,7 @@ class MultibodyPlant:
                 self._apply_hand(target, dt)
             elif pushes and (push := operator.hand_force(t_op)) is not None:
                 self._target_prev = None
-                self._apply_force([float(f) for f in push])
+                self._apply_force(push)
             else:
                 self._target_prev = None
                 self._hand_force = self._no_force
@@ -303,7 +303,6 @@ class MultibodyPlant:
         x, v = self._task_state()
         prev = self._target_prev
         force = []
-        norm2 = 0.0
         for i, axis in enumerate(self._axes):
             err = target[i] - x[i]
             if axis == "rz":
@@ -311,33 +310,17 @@ class MultibodyPlant:
             vt = 0.0 if prev is None else (target[i] - prev[i]) / h
             if axis == "rz" and prev is not None:
                 vt = _wrap(target[i] - prev[i]) / h
-            f = self._k_hand[i] * err + self._d_hand[i] * (vt - v[i])
-            force.append(f)
-            norm2 += f * f
-        fmax = self._max_force
-        if norm2 > fmax * fmax:
-            scale = fmax / math.sqrt(norm2)
-            force = [f * scale for f in force]
-        f3, t3 = self._force3, self._torque3
-        f3[:] = 0.0
-        t3[:] = 0.0
-        for fi, axis in zip(force, self._axes, strict=True):
-            if axis == "rz":
-                t3[2] = fi
-            else:
-                f3[_AXIS_INDEX[axis]] = fi
-        d = self.data
-        mujoco.mj_applyFT(
-            self.model, d, f3, t3, d.site_xpos[self._tip_site], self._tip_body, d.qfrc_applied
-        )
-        self._hand_force = tuple(force)
+            force.append(self._k_hand[i] * err + self._d_hand[i] * (vt - v[i]))
+        self._apply_force(force)
         self._target_prev = target
 
-    def _apply_force(self, force: list[float]) -> None:
-        """A pure hand force (one value per task axis) at the tip site, saturated at the
-        hand's maximum force like the spring's; it is what ``hand_force`` reports. (The
-        spring's ``_apply_hand`` does the same inline: one call fewer per step.)"""
-        norm2 = sum(f * f for f in force)
+    def _apply_force(self, force: Sequence[float]) -> None:
+        """The hand's force (one value per task axis: the spring's, or a pure force) at the
+        tip site, saturated (direction kept) at the hand's maximum force; it is what
+        ``hand_force`` reports."""
+        norm2 = 0.0
+        for f in force:
+            norm2 += f * f
         fmax = self._max_force
         if norm2 > fmax * fmax:
             scale = fmax / math.sqrt(norm2)

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 from protocol.errors import ConfigurationError
 
@@ -99,9 +100,9 @@ class _Integrated:
         return self.b * v + self.k * self.integral
 
 
-@dataclass(frozen=True, slots=True)
-class AxisForces:
-    """One update's control forces: the master's f_cm and the slave's f_cs."""
+class AxisForces(NamedTuple):
+    """One update's control forces: the master's f_cm and the slave's f_cs (a tuple: made
+    three times a cycle)."""
 
     master: float
     slave: float
