@@ -502,11 +502,20 @@ class BoxFirmware:
             )
             self._armed = False
 
+    @property
+    def watchdog_deadline(self) -> float | None:
+        """When ``poll`` trips the watchdog if no valid command comes first (0.1 ms after
+        the timeout), or None while it is not armed."""
+        if not self._armed or self.fault is not None:
+            return None
+        return self._last_valid_s + self.config.watchdog_timeout_s + 1e-4
+
     def next_deadline(self, now: float) -> float:
         """When ``poll`` (and, in stream mode, ``stream_sample``) must run next."""
         deadline = now + 0.005  # keep the plant moving between packets
-        if self._armed and self.fault is None:
-            deadline = min(deadline, self._last_valid_s + self.config.watchdog_timeout_s + 1e-4)
+        watchdog = self.watchdog_deadline
+        if watchdog is not None:
+            deadline = min(deadline, watchdog)
         if self._next_stream_s is not None:
             deadline = min(deadline, self._next_stream_s)
         return deadline

@@ -50,6 +50,9 @@ from protocol.management import UNSOLICITED_ID, ErrorReply, decode_body, encode_
 #: a sleep overshoots by 50 us to 1 ms here, which would add to the box's time; a longer hold
 #: (no timing profile has one) is left to a loop timer
 _SPIN_BELOW_S = 0.002
+#: a loop timer fires up to this late (epoll and libuv count whole milliseconds): the
+#: watchdog's timer is set this much early and its last stretch spun
+_TIMER_GRAIN_S = 0.001
 clock = time.monotonic
 #: the largest port number
 MAX_PORT = 65535
@@ -517,8 +520,17 @@ class BoxEmulator:
                 reply = firmware.stream_sample(now)
             if reply is not None:
                 self._send_stream(reply)
-            delay = firmware.next_deadline(clock()) - clock()
-            await asyncio.sleep(max(0.0, delay))
+            now = clock()
+            deadline = firmware.next_deadline(now)
+            if deadline != firmware.watchdog_deadline:
+                await asyncio.sleep(max(0.0, deadline - now))
+            elif deadline - now > _TIMER_GRAIN_S:
+                await asyncio.sleep(deadline - now - _TIMER_GRAIN_S)  # wakes by the deadline
+            else:
+                # The last stretch to the watchdog, kept to its time: the host has been silent
+                # for the whole timeout, so blocking the loop this long delays nobody.
+                while clock() < deadline:
+                    pass
 
     def _send_stream(self, reply: Reply) -> None:
         if reply.transport == "udp" and self._udp is not None:

@@ -165,9 +165,14 @@ def test_a_cut_link_zeroes_the_current_within_the_watchdog_time_and_ends_with_li
     The time is measured from the earliest moment the rule can have been in force: the later
     of the moment its commit started and the moment the box's last reply left (a kernel
     stamp on the box's veth end: the rule was not yet in force then), to the moment, on the
-    box's clock, at which the box composed the first status answer showing zero current
-    (the status is polled back to back on one management connection from 0.1 s before the
-    cut on, every 5 ms before that). Both ends err on the long side. The box and the poller
+    box's clock, at which the current went to zero. The status is polled back to back on one
+    management connection from 0.1 s before the cut on (every 5 ms before that), so two
+    answers bracket that moment: the last one still showing current and the first showing
+    none. The box stamps its latched fault with the moment it zeroed the amplifiers; the test
+    checks that the stamp lies inside the bracket (the reading and the stamp agree), that no
+    later answer shows current, and that the stamp is within the bound. (The bracket's upper
+    end alone would add the poll interval, up to a few tenths of a millisecond, to the box's
+    reaction.) The start errs on the long side. The box and the poller
     run at real-time priority, as a box's firmware does, so that this shared machine's load
     delays neither (without it the emulator's timer has been seen up to 7 ms late here).
     20 % random loss would not do instead: the link is lost only after 40 timeouts in a row,
@@ -216,7 +221,9 @@ def test_a_cut_link_zeroes_the_current_within_the_watchdog_time_and_ends_with_li
     print(measured)  # shown by pytest -rP
     assert before_zero.max_output_a > 0.5, measured  # the current was on until the cut
     assert zero.fault == "WATCHDOG", measured
-    assert to_zero_s <= WATCHDOG_S + CYCLE_S, measured
+    assert trip_s is not None and last_on_s < trip_s <= to_zero_s, measured
+    assert all(p.current_zero for p in polls[first:]), measured  # and it stayed zero
+    assert trip_s <= WATCHDOG_S + CYCLE_S, measured
 
     assert host.returncode == 1, err
     assert "link lost" in err and "Traceback" not in err, err
