@@ -419,7 +419,10 @@ class BoxEmulator:
                 while clock() < reply.send_at:
                     pass
             if reply is not None:
-                sendto(reply.data, addr)
+                try:
+                    sendto(reply.data, addr)
+                except OSError:  # refused by the kernel (a firewall's DROP gives EPERM): lost
+                    pass
             if not held:
                 with lock:
                     firmware.after_reply(clock())

@@ -186,6 +186,38 @@ async def test_busy_poll_udp_path_answers_and_counts():
         await emulator.close()
 
 
+def test_busy_poll_path_survives_a_reply_the_kernel_refuses():
+    """A firewall dropping the box's outgoing datagrams (iptables OUTPUT DROP) makes sendto
+    fail with EPERM: that reply is lost, as on a wire, and the spinning path goes on serving
+    (it used to end its thread, and the box fell silent for good)."""
+    board = Board("spbs", "idle", start_s=clock())
+    firmware = BoxFirmware(board, FirmwareConfig(), start_time=clock())
+    emulator = BoxEmulator(firmware, busy_poll=True)
+    peer = ("127.0.0.1", 40000)
+
+    class RefusingOnce:
+        def __init__(self):
+            self.incoming, self.sent, self.refused = [command()] * 3, [], 0
+
+        def recvfrom(self, _size):
+            if self.incoming:
+                return self.incoming.pop(0), peer
+            emulator._spin_stop.set()
+            raise BlockingIOError
+
+        def sendto(self, data, addr):
+            if not self.refused:
+                self.refused += 1
+                raise PermissionError(errno.EPERM, "Operation not permitted")
+            self.sent.append((data, addr))
+
+    sock = RefusingOnce()
+    emulator._spin_udp(sock)  # returns once stopped, instead of raising
+    assert sock.refused == 1 and len(sock.sent) == 2
+    assert all(addr == peer and len(data) == 8 for data, addr in sock.sent)
+    assert firmware.counters.valid == 3
+
+
 # ---- hello_reply's device; release and owner loss restore the start-up sizes ---------------
 
 
