@@ -7,11 +7,14 @@ event is set, or the link fails; ``DataLink.exchange(core, command)`` sends one 
 loop the user owns and returns when its reply has been taken; ``DataLink.send_final(...)``
 sends the stopping commands. ``DataLink`` is the ``asyncio`` driver (``host.drivers``).
 
-Timers: the resend timeout is a loop timer armed when a command leaves and re-armed when it
-fires early (one timer per timeout, not per cycle). Loop timers have a millisecond grain
-(uvloop rounds to whole milliseconds), so this driver resends at the earliest
-``TIMER_GRAIN_S`` after the command left, whatever shorter timeout the core has learnt; the
-busy-poll driver resends on the core's own deadline.
+Timers: loop timers have a millisecond grain (uvloop rounds to whole milliseconds), far
+coarser than the resend timeout the core learns over UDP (0.1-0.3 ms on a local link). So over
+UDP the resend deadline is kept by a kernel timer (``runtime.ktimer``, Linux's timerfd on the
+loop), moved to each new command's deadline when it leaves (one system call per cycle; it
+fires only when a reply is late). Where there is no timerfd, and over TCP, it is a loop timer
+armed when a command leaves and re-armed when it fires early (one timer per timeout, not per
+cycle), which resends at the earliest ``TIMER_GRAIN_S`` after the command left. The busy-poll
+driver reads the clock while it spins and resends on the core's own deadline.
 
 A fixed-rate run (``core.pacer``) holds each command until its deadline: the datagram's
 callback sleeps (``time.sleep``, the GIL released) until ``core.wake_at``, then spins to
@@ -31,6 +34,7 @@ from asyncio import TimerHandle
 from host.link import LockStepCore
 from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
 from protocol.framing import FrameReassembler
+from runtime.ktimer import KernelTimer
 
 clock = time.perf_counter
 #: the event loop's timer grain: no loop timer is armed for less than this (s)
@@ -104,6 +108,10 @@ class DataLink:
         self._started_s = 0.0
         self._first_reply_timeout_s = 1.0
         self._pace_handle: TimerHandle | None = None
+        #: keep resend deadlines with a kernel timer (``runtime.ktimer``) where there is one
+        self.precise_timer = True
+        self._ktimer: KernelTimer | None = None
+        self._ktimer_loop: asyncio.AbstractEventLoop | None = None
 
     @property
     def address(self) -> str:
@@ -172,8 +180,15 @@ class DataLink:
             self._arm(core)
 
     def _arm(self, core: LockStepCore) -> None:
-        """Make sure a loop timer fires by the core's resend deadline."""
+        """Make sure a timer fires by the core's resend deadline: the kernel timer, moved to
+        each new deadline, where there is one; else a loop timer."""
         due = core.deadline
+        ktimer = self._ktimer
+        if ktimer is not None:
+            if due != INF and due != self._timer_at:
+                ktimer.arm(due)
+                self._timer_at = due
+            return
         if due == INF or due >= self._timer_at:
             return  # nothing in flight, or an earlier timer is armed: it re-arms when it fires
         if self._timer is not None:
@@ -184,6 +199,12 @@ class DataLink:
             delay = TIMER_GRAIN_S
         self._timer_at = now + delay
         self._timer = self._loop.call_later(delay, self._on_timer, core)
+
+    def _on_kernel_timer(self) -> None:
+        core = self._core
+        self._timer_at = INF
+        if core is not None:
+            self._on_timer(core)
 
     def _on_timer(self, core: LockStepCore) -> None:
         self._timer = None
@@ -215,7 +236,23 @@ class DataLink:
             if handle is not None:
                 handle.cancel()
         self._timer = self._pace_handle = None
-        self._timer_at = INF
+        self._timer_at = INF  # a kernel timer still armed fires into no run: ignored
+
+    def _open_timer(self, loop: asyncio.AbstractEventLoop) -> None:
+        """The kernel timer for the resend deadlines, kept from one run or exchange to the
+        next on the same loop (UDP only: over TCP the timeout is the fixed upper bound, which a
+        loop timer keeps well enough)."""
+        if self._ktimer is not None and self._ktimer_loop is loop:
+            return
+        self._close_timer()
+        if self.kind == "udp" and self.precise_timer:
+            self._ktimer = KernelTimer.create(loop, self._on_kernel_timer)
+            self._ktimer_loop = loop
+
+    def _close_timer(self) -> None:
+        if self._ktimer is not None:
+            self._ktimer.close()
+            self._ktimer = self._ktimer_loop = None
 
     def _on_error(self, exc: BaseException) -> None:
         done = self._done
@@ -246,6 +283,7 @@ class DataLink:
         self._done = loop.create_future()
         if self.kind == "tcp":
             self.frames = FrameReassembler(core.rx.size)
+        self._open_timer(loop)
         waiters = []
         if duration_s is not None:
             waiters.append(asyncio.create_task(self._end_after(duration_s)))
@@ -278,6 +316,7 @@ class DataLink:
         if self.kind == "tcp" and self.frames is None:
             self.frames = FrameReassembler(core.rx.size)
         self._stepping = True
+        self._open_timer(loop)
         try:
             self._begin(core, command, first_reply_timeout_s)
             await self._done
@@ -314,6 +353,7 @@ class DataLink:
                 return
 
     async def close(self) -> None:
+        self._close_timer()
         if self.transport is not None:
             self.transport.close()
             await asyncio.sleep(0)
