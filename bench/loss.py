@@ -2,7 +2,9 @@
 host in another, joined by a veth pair (10.200.0.1 and 10.200.0.2, a /30 of their own), and
 ``iptables -m statistic --mode random`` dropping the data port's UDP datagrams at each loss
 level. Prints the loop's rate at each level and its ratio to the lossless rate, measured in
-the same run (a lossless run before and after each lossy level, to bracket the drift).
+the same run (a lossless run before and after each lossy run, to bracket the drift; each level
+``--repeat`` times, the median ratio with its spread). ``--driver`` picks the host's driver
+(with ``busy-poll`` the box spins on its UDP socket too).
 
 Loss P % means: every datagram of the data port, command (host -> box) and reply (box -> host)
 alike, is dropped with probability P, by its own rule in the box's namespace (INPUT for the
@@ -34,6 +36,7 @@ import secrets
 import shlex
 import shutil
 import signal
+import statistics
 import subprocess
 import sys
 import tempfile
@@ -41,7 +44,8 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from bench.timing import positive_float, report_console
+from bench.timing import positive_float, positive_int, report_console
+from host.drivers import DRIVERS
 from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError, HapticError
 
@@ -427,16 +431,31 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="S",
         help="seconds per loss level (default %(default)g)",
     )
+    parser.add_argument(
+        "--driver",
+        choices=DRIVERS,
+        default="asyncio",
+        help="the host's driver (default %(default)s); with busy-poll the box spins on its UDP "
+        "socket too (its --busy-poll)",
+    )
+    parser.add_argument(
+        "--repeat",
+        type=positive_int,
+        default=3,
+        metavar="N",
+        help="runs of each lossy level, each between two lossless runs (default %(default)s); "
+        "the row gives the median ratio and its spread",
+    )
     parser.add_argument("--json", action="store_true", help="print the result as JSON")
 
 
-def run_level(pair: NetnsPair, loss_pct: float, duration_s: float) -> dict:
+def run_level(pair: NetnsPair, loss_pct: float, duration_s: float, driver: str = "asyncio") -> dict:
     """One host run at ``loss_pct`` % in each direction; the rules are removed afterwards."""
     rules = loss_rules(loss_pct / 100.0) if loss_pct > 0 else []
     pair.insert(rules)
     try:
         argv = pair.host_argv("run", *SIZES, "--duration", f"{duration_s:g}", "--json",
-                              "--stability", "warn")  # fmt: skip
+                              "--stability", "warn", "--driver", driver)  # fmt: skip
         proc = pair.popen("host", argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         try:
             out, err = proc.communicate(timeout=duration_s + 60.0)
@@ -462,23 +481,35 @@ def run_level(pair: NetnsPair, loss_pct: float, duration_s: float) -> dict:
         "dropped_replies": drops["replies"],
         "rtt_p50_us": result["rtt_us"]["p50"],
         "rtt_p99_us": result["rtt_us"]["p99"],
+        "late": result["late"],
         "outcome": result["outcome"],
     }
 
 
-def measure(levels: Sequence[float], duration_s: float) -> dict:
-    """A lossless run before and after each lossy level (the machine's speed drifts from
-    run to run): each level's ratio is to the mean of the two lossless runs around it; the
-    row of 0 % (if asked for) is the mean of all lossless runs."""
+def measure(
+    levels: Sequence[float], duration_s: float, driver: str = "asyncio", repeat: int = 1
+) -> dict:
+    """Lossless and lossy runs interleaved, ``repeat`` times over: a lossless run, then each
+    lossy level followed by a lossless one (the machine's speed drifts from run to run). Each
+    lossy run's ratio is to the mean of the two lossless runs around it; a level's row gives
+    the median of its ratios with their spread (min..max), and the counters of the run whose
+    ratio is the median. The row of 0 % (if asked for) is the mean of all lossless runs."""
     lossy = [p for p in levels if p > 0]
+    runs: dict[float, list[dict]] = {p: [] for p in lossy}
     with NetnsPair() as pair:
-        box = pair.start_box("--operator", "wall-push", *SIZES, "--quiet")
+        spin = ["--busy-poll"] if driver == "busy-poll" else []
+        box = pair.start_box("--operator", "wall-push", *SIZES, *spin, "--quiet")
         try:
-            lossless = [run_level(pair, 0.0, duration_s)]
-            measured = {}
-            for p in lossy:
-                measured[p] = run_level(pair, p, duration_s)
-                lossless.append(run_level(pair, 0.0, duration_s))
+            lossless = [run_level(pair, 0.0, duration_s, driver)]
+            for _ in range(repeat):
+                for p in lossy:
+                    before = lossless[-1]["rate_hz"]
+                    r = run_level(pair, p, duration_s, driver)
+                    lossless.append(run_level(pair, 0.0, duration_s, driver))
+                    around = (before + lossless[-1]["rate_hz"]) / 2
+                    r["ratio"] = r["rate_hz"] / around if around else 0.0
+                    r["lossless_around_hz"] = around
+                    runs[p].append(r)
         finally:
             box.stop()
     rates = [r["rate_hz"] for r in lossless]
@@ -486,18 +517,22 @@ def measure(levels: Sequence[float], duration_s: float) -> dict:
     rows = []
     for p in levels:
         if p == 0:
-            row = dict(lossless[0], rate_hz=mean, ratio=1.0)
+            row = dict(lossless[0], rate_hz=mean, ratio=1.0, ratio_min=1.0, ratio_max=1.0)
         else:
-            i = lossy.index(p)
-            around = (rates[i] + rates[i + 1]) / 2
-            row = dict(measured[p], ratio=measured[p]["rate_hz"] / around if around else 0.0)
-            row["lossless_around_hz"] = around
+            ranked = sorted(runs[p], key=lambda r: r["ratio"])
+            row = dict(ranked[(len(ranked) - 1) // 2])  # the median run (the lower of two)
+            row["ratio"] = statistics.median(r["ratio"] for r in ranked)
+            row["ratio_min"], row["ratio_max"] = ranked[0]["ratio"], ranked[-1]["ratio"]
+            row["rate_hz"] = statistics.median(r["rate_hz"] for r in ranked)
+            row["runs"] = len(ranked)
         row["goal"] = GOALS.get(p)
         rows.append(row)
     return {
         "lossless_rate_hz": mean,
         "lossless_runs_hz": rates,
         "duration_s": duration_s,
+        "driver": driver,
+        "repeat": repeat,
         "rows": rows,
     }
 
@@ -510,7 +545,7 @@ def run(args: argparse.Namespace) -> int:
     # SIGTERM unwinds like Ctrl-C, so that the namespaces are removed on the way out
     signal.signal(signal.SIGTERM, lambda *_: sys.exit(143))
     try:
-        data = measure(args.loss, args.duration)
+        data = measure(args.loss, args.duration, args.driver, args.repeat)
     finally:
         signal.signal(signal.SIGTERM, previous)
     if args.json:
@@ -521,11 +556,12 @@ def run(args: argparse.Namespace) -> int:
     t = Table(
         title="closed loop (SPBS, wall, 24/24 B) between two network namespaces, loss in each "
         f"direction; lossless runs (before, between and after the lossy levels) "
-        f"{', '.join(f'{r:.0f}' for r in data['lossless_runs_hz'])} Hz; each level's ratio is "
-        "to the lossless runs around it"
+        f"{', '.join(f'{r:.0f}' for r in data['lossless_runs_hz'])} Hz; host driver "
+        f"{data['driver']}; each lossy run's ratio is to the lossless runs around it, the row "
+        f"gives the median of {data['repeat']} and the counters of the median run"
     )
-    for col in ("loss %", "loop Hz", "/ lossless", "goal", "lost", "resends", "dropped cmd",
-                "dropped reply", "rtt p50 us", "rtt p99 us", "outcome"):  # fmt: skip
+    for col in ("loss %", "loop Hz", "/ lossless", "min..max", "goal", "lost", "resends", "late",
+                "dropped cmd", "dropped reply", "rtt p50 us", "rtt p99 us", "outcome"):  # fmt: skip
         t.add_column(col, justify="right")
     for r in data["rows"]:
         goal = r["goal"]
@@ -535,9 +571,11 @@ def run(args: argparse.Namespace) -> int:
             f"{r['loss_pct']:g}",
             f"{r['rate_hz']:.0f}",
             ratio,
+            f"{r['ratio_min']:.2f}..{r['ratio_max']:.2f}",
             "" if goal is None else f">= {goal}",
             str(r["lost"]),
             str(r["resends"]),
+            str(r["late"]),
             str(r["dropped_commands"]),
             str(r["dropped_replies"]),
             f"{r['rtt_p50_us']:.0f}" if r["rtt_p50_us"] is not None else "-",

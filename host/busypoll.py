@@ -10,7 +10,8 @@ open meanwhile and stays idle.
 A fixed-rate run (``core.pacer``) holds each command until its deadline: the spinning thread
 sleeps until ``core.wake_at`` (``stop.wait``, which releases the GIL and ends early on a stop),
 then spins on the clock to ``core.send_at`` and sends; the socket is read again after the send.
-Resends go out on the core's own deadline (the clock is read every 256 empty polls).
+Resends go out on the core's own deadline (the clock is read every 8 empty polls, about
+10 us: an empty poll costs about a microsecond).
 """
 
 from __future__ import annotations
@@ -140,8 +141,8 @@ class BusyPollLink:
                 ) from None
             if data is None:
                 polls += 1
-                if polls & 0xFF:
-                    continue  # look at the clock every 256 empty polls only
+                if polls & 0x7:
+                    continue  # look at the clock every 8 empty polls (about 10 us)
                 now = clock()
                 if now >= end or (stop is not None and stop.is_set()):
                     return

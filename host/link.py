@@ -11,8 +11,8 @@ Rules (docs/design.md, "Safety", host side):
 - a reply not received within the resend timeout of its command: over UDP the last command
   is sent again (counted ``resends``, and ``lost`` until shown otherwise); over TCP, which
   retransmits by itself, nothing is resent. Over UDP the timeout follows the measured round
-  trip (``host.rto.ResendTimeout``, RFC 6298: srtt + 4 rttvar, Karn's rule, doubled on each
-  timeout in a row), bounded to [0.5 ms, ``resend_timeout_s``]; ``resend_timeout_s`` (5 ms)
+  trip (``host.rto.ResendTimeout``, as RFC 6298 but srtt + 2 rttvar, Karn's rule, doubled on
+  each timeout in a row), bounded to [0.1 ms, ``resend_timeout_s``]; ``resend_timeout_s`` (5 ms)
   is its upper bound and its value before the first round trip. It adapts when a spurious
   resend (a reply only delayed) is harmless: when the sizes let a resend be told apart
   (samples with ``seq``, commands with ``echo_seq``: the box answers with the same sample,
@@ -27,10 +27,10 @@ Rules (docs/design.md, "Safety", host side):
   or, without ``seq``, at a fixed rate, by arriving while the next command is held; a
   free-running loop at the base sizes cannot tell it, and such a resend stays ``lost``;
 - link lost: after ``max_consecutive_losses`` timeouts in a row (``LinkLostError``). Since
-  the timeouts back off to the upper bound within four doublings, a dead link is declared
-  lost between (``max_consecutive_losses`` - 4) and ``max_consecutive_losses`` times
-  ``resend_timeout_s`` after its last reply: 0.19-0.2 s with the defaults (40 and 5 ms),
-  as with the fixed 5 ms timeout before;
+  the timeouts back off to the upper bound within six doublings (0.1 ms to 5 ms), a dead
+  link is declared lost between (``max_consecutive_losses`` - 6) and
+  ``max_consecutive_losses`` times ``resend_timeout_s`` after its last reply: 0.17-0.2 s with
+  the defaults (40 and 5 ms), about as with the fixed 5 ms timeout before;
 - a sample whose status says FAULT (the box latched one) is answered with all-zero commands
   until a sample says the fault is cleared (``HapticDevice.run`` clears it over the
   management channel once the box has had a zero command): leaving a fault never makes a

@@ -1,15 +1,25 @@
 """The resend timeout of the lock-step link over UDP, following the measured round trip as
-TCP's retransmission timer does (RFC 6298). Pure: round trips and timeouts go in, the
-timeout comes out; the time is never read here.
+TCP's retransmission timer does (RFC 6298), with the variance factor and the lower bound of a
+dedicated local link. Pure: round trips and timeouts go in, the timeout comes out; the time is
+never read here.
 
 - The first round trip R sets ``srtt = R`` and ``rttvar = R / 2``; each later one
   ``rttvar = 3/4 rttvar + 1/4 |srtt - R|``, then ``srtt = 7/8 srtt + 1/8 R``;
-  ``timeout = srtt + 4 rttvar``, bounded to [``min_s``, ``max_s``].
+  ``timeout = srtt + K rttvar``, bounded to [``min_s``, ``max_s``].
 - Karn's rule: the reply to a command that was resent gives no round trip (it cannot be told
   which copy it answers), so ``on_reply(..., resent=True)`` leaves the estimate alone.
 - Back-off: each timeout doubles the timeout, up to ``max_s``; it stays backed off until a
   reply to a command sent once gives a fresh round trip, which sets it from the estimate.
 - Before any round trip the timeout is ``max_s``.
+
+``K`` = 2, not RFC 6298's 4. On the Internet a spurious retransmission takes bandwidth that
+others share, so TCP waits out nearly every delayed segment. Here a spurious resend costs one
+small datagram each way on the box's own link, and no time: the box answers it with the
+sample it already sent and the host counts the second copy ``late``, not ``lost``. What a
+timeout costs is time: each lost datagram stalls the loop for the whole timeout. Measured
+between two network namespaces at 5 % loss each way (``python -m bench loss``), the asyncio
+loop kept about 0.8 of its lossless rate with K = 4 and about 0.9 with K = 2, at the price of
+about 2 % of the lossless cycles resent spuriously instead of about 1 %.
 
 The bounds (``RTO_MIN_S``, ``RTO_MAX_S``):
 
@@ -17,12 +27,13 @@ The bounds (``RTO_MIN_S``, ``RTO_MAX_S``):
   watchdog: even fully backed off, the box sees a resend every 5 ms, so three resends in a row
   can be lost before its watchdog zeroes the outputs. ``host.connect(resend_timeout_s=...)``
   sets it.
-- ``min_s`` = 0.5 ms: several times the loop's round trip on a local network (tens of us, its
-  p99.9 about 0.1-0.2 ms on the project's machines), so a reply delayed by an ordinary
-  scheduling hiccup is rarely resent; and small enough that a 1 kHz servo recovers one lost
-  datagram within its own period (0.5 ms + one round trip < 1 ms). A spurious resend costs
-  one datagram each way: the box answers a resend with the very sample it sent before, and
-  the host counts the second copy ``late``, not ``lost``.
+- ``min_s`` = 0.1 ms: the loop's round trip on a local link is tens of microseconds (p50
+  35-90 us between the project's network namespaces, p99 0.15-0.3 ms), so the estimate itself,
+  not the bound, sets the timeout (0.1-0.3 ms there). The bound only keeps a run of
+  unusually steady round trips from giving a timeout that an ordinary scheduling hiccup
+  would beat. Both drivers keep a deadline this short: the busy-poll driver reads the clock
+  while it spins, the asyncio driver arms a kernel timer (``runtime.ktimer``), since the
+  event loop's own timers fire up to a millisecond late.
 """
 
 from __future__ import annotations
@@ -32,13 +43,13 @@ import math
 from protocol.errors import ConfigurationError
 
 #: the lower bound of the timeout (s); see the module docstring
-RTO_MIN_S = 0.0005
+RTO_MIN_S = 0.0001
 #: the upper bound (s), the link's fixed timeout before it adapted: a quarter of the watchdog
 RTO_MAX_S = 0.005
-#: RFC 6298's gains and variance factor
+#: RFC 6298's gains, and the variance factor of a dedicated link (RFC 6298: 4; see above)
 ALPHA = 1.0 / 8.0
 BETA = 1.0 / 4.0
-K = 4.0
+K = 2.0
 
 
 class ResendTimeout:
@@ -79,7 +90,7 @@ class ResendTimeout:
         self.srtt_s = srtt
         self.rttvar_s = var
         self.backoffs = 0
-        rto = srtt + 4.0 * var
+        rto = srtt + 2.0 * var  # K written out
         if rto < self.min_s:
             rto = self.min_s
         elif rto > self.max_s:

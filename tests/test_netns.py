@@ -22,6 +22,8 @@ import pytest
 
 from bench.loss import SIZES, NetnsPair, cut_rules, loss_rules
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S
+from host.link import DEFAULT_MAX_CONSECUTIVE_LOSSES
+from host.rto import ResendTimeout
 from tests.netns import (
     Frame,
     Poll,
@@ -41,15 +43,29 @@ pytestmark = pytest.mark.integration
 REPO = Path(__file__).resolve().parents[1]
 #: the box's watchdog (its default, which these tests do not change)
 WATCHDOG_S = DEFAULT_WATCHDOG_TIMEOUT_S
-#: one cycle of the 1 kHz loop the box is built for: the slack the watchdog gets, since the
-#: box checks it 0.1 ms after the 20 ms on an event loop whose timers have millisecond steps
+#: one cycle of the 1 kHz loop the box is built for: the slack the watchdog gets (the box
+#: checks it 0.1 ms after the 20 ms, and spins the last millisecond to keep that time)
 CYCLE_S = 0.001
+
+
+def earliest_link_lost_s() -> float:
+    """How long after its last reply the host declares the link lost, at the earliest: the
+    timeouts in a row that it takes, from the shortest timeout on, each one doubled."""
+    rto = ResendTimeout()
+    rto.timeout_s = rto.min_s
+    total = 0.0
+    for _ in range(DEFAULT_MAX_CONSECUTIVE_LOSSES):
+        total += rto.timeout_s
+        rto.on_timeout()
+    return total
+
+
+#: the host declares the link lost after this long without a reply, at the earliest (0.176 s)
+LINK_LOST_S = earliest_link_lost_s()
 #: the pause between the commit that cuts the data port and the one that restores it: with
 #: the commits' own times the cut lasts about 0.1 s, longer than the watchdog's 20 ms and
-#: shorter than the host's link-lost time (0.19-0.2 s); the test measures it on the wire
+#: shorter than the host's link-lost time; the test measures it on the wire
 SHORT_CUT_PAUSE_S = 0.08
-#: the host declares the link lost after this long without a reply, at the earliest
-LINK_LOST_S = 0.19
 #: packets the loop's own resend accounting cannot see, at most: the start command (and a
 #: resend of it before the first sample, not counted as a resend), the last command in
 #: flight when the duration ends, the two bursts of three STOPPING zeros that end a run and
@@ -462,10 +478,14 @@ def test_bench_loss_refuses_a_bad_level_before_measuring():
     assert "--loss" in proc.stderr and "120" in proc.stderr and "Traceback" not in proc.stderr
 
 
-def test_bench_loss_measures_each_level_beside_the_lossless_rate():
+@pytest.mark.parametrize("driver, repeat", [("asyncio", 2), ("busy-poll", 1)])
+def test_bench_loss_measures_each_level_beside_the_lossless_rate(driver, repeat):
+    """With busy-poll the box spins too: its dropped replies (iptables' OUTPUT DROP makes its
+    sendto fail) must not stop it serving."""
     require_netns()
+    argv = ["loss", "--loss", "0,5", "--duration", "1", "--driver", driver, "--repeat", str(repeat)]
     proc = subprocess.Popen(
-        [sys.executable, "-m", "bench", "loss", "--loss", "0,5", "--duration", "1", "--json"],
+        [sys.executable, "-m", "bench", *argv, "--json"],
         cwd=REPO,
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,
@@ -482,7 +502,10 @@ def test_bench_loss_measures_each_level_beside_the_lossless_rate():
     rows = {r["loss_pct"]: r for r in data["rows"]}
     assert set(rows) == {0.0, 5.0} and data["lossless_rate_hz"] > 0
     assert rows[5.0]["dropped_commands"] > 0 and rows[5.0]["dropped_replies"] > 0
-    assert rows[5.0]["resends"] > 0 and 0 < rows[5.0]["ratio"]
+    assert rows[5.0]["resends"] > 0 and rows[5.0]["outcome"] == "completed"
+    assert 0 < rows[5.0]["ratio_min"] <= rows[5.0]["ratio"] <= rows[5.0]["ratio_max"]
+    assert rows[5.0]["runs"] == repeat and len(data["lossless_runs_hz"]) == repeat + 1
+    assert data["driver"] == driver and rows[5.0]["late"] >= 0
     assert rows[5.0]["goal"] == 0.8 and rows[0.0]["goal"] is None
     leftovers = subprocess.run(["ip", "netns", "list"], capture_output=True, text=True).stdout
     assert f"hn-box-{proc.pid}-" not in leftovers

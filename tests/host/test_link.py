@@ -179,8 +179,8 @@ def test_the_timeout_follows_the_round_trip_within_its_bounds():
     core = make()
     core.start(0.0)
     assert core.timeout_s == DEFAULT_RESEND_TIMEOUT_S  # no round trip yet: the upper bound
-    t, seq = run_cycles(core, 50, 100e-6)
-    assert core.timeout_s == RTO_MIN_S  # 100 us round trips: the lower bound
+    t, seq = run_cycles(core, 50, 50e-6)
+    assert core.timeout_s == RTO_MIN_S  # 50 us round trips: the lower bound
     assert core.deadline == pytest.approx(t + RTO_MIN_S)
     t, seq = run_cycles(core, 200, 1e-3, t, seq)  # slower: srtt 1 ms, rttvar shrinking
     assert 1e-3 < core.timeout_s < 2e-3
@@ -192,14 +192,14 @@ def test_the_timeout_follows_the_round_trip_within_its_bounds():
 def test_karns_rule_and_back_off():
     core = make()
     core.start(0.0)
-    t, seq = run_cycles(core, 50, 100e-6)
+    t, seq = run_cycles(core, 50, 50e-6)
     srtt = core.rto.srtt_s
     timeouts = []
-    for _ in range(5):  # the reply never comes: each timeout doubles, up to the upper bound
+    for _ in range(7):  # the reply never comes: each timeout doubles, up to the upper bound
         timeouts.append(core.timeout_s)
         t = core.deadline
         assert core.on_timeout(t) is not None
-    assert timeouts == pytest.approx([0.5e-3, 1e-3, 2e-3, 4e-3, 5e-3])
+    assert timeouts == pytest.approx([0.1e-3, 0.2e-3, 0.4e-3, 0.8e-3, 1.6e-3, 3.2e-3, 5e-3])
     # the reply to the resent command comes 3 ms later: no round trip taken from it
     assert core.on_sample(sample(seq), t + 3e-3) is not None
     assert core.rto.srtt_s == srtt and core.timeout_s == DEFAULT_RESEND_TIMEOUT_S
@@ -224,7 +224,7 @@ def test_a_dead_link_is_lost_within_about_the_time_of_the_fixed_timeout(rtt):
     t0, _ = run_cycles(core, 100, rtt)
     t, message = lose_everything(core, t0)
     fixed = DEFAULT_MAX_CONSECUTIVE_LOSSES * DEFAULT_RESEND_TIMEOUT_S  # 0.2 s
-    assert fixed - 4 * DEFAULT_RESEND_TIMEOUT_S <= t - t0 <= fixed + 1e-9
+    assert fixed - 6 * DEFAULT_RESEND_TIMEOUT_S <= t - t0 <= fixed + 1e-9  # 6 doublings
     assert f"{DEFAULT_MAX_CONSECUTIVE_LOSSES} consecutive commands" in message
     assert f"({(t - t0) * 1e3:.0f} ms)" in message
 
