@@ -179,9 +179,11 @@ async def resend_delays(precise: bool) -> list[float]:
 def test_the_asyncio_driver_resends_on_the_learnt_timeout_not_the_loop_grain(kind):
     """Loopback round trips are tens of microseconds, so the learnt timeout is about 0.1 ms:
     with the kernel timer the median resend leaves well within a millisecond of the lost
-    command; with loop timers (no timerfd) never before ``TIMER_GRAIN_S``."""
+    command; with loop timers (no timerfd) about ``TIMER_GRAIN_S`` after it (uvloop's clock
+    counts whole milliseconds, so a single resend can come earlier: the medians are
+    compared)."""
     precise = run_on(kind, lambda: resend_delays(True))
     coarse = run_on(kind, lambda: resend_delays(False))
     assert len(precise) >= 5 and len(coarse) >= 5
     assert statistics.median(precise) < 0.6 * TIMER_GRAIN_S, precise
-    assert min(coarse) >= TIMER_GRAIN_S * 0.99, coarse
+    assert statistics.median(coarse) >= 0.9 * TIMER_GRAIN_S, coarse
