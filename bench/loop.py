@@ -1,14 +1,16 @@
-"""The whole closed loop: this process runs the host against an emulator subprocess (the
-wall-push operator), beside a raw ping-pong of the same packet sizes between two plain
-Python processes, measured in the same run, row by row.
+"""The whole closed loop: this process runs the host against an emulator subprocess, beside a
+raw ping-pong of the same packet sizes between two plain Python processes, measured in the
+same run, row by row.
 
 Two drivers: the asyncio host beside a blocking-socket ping-pong (goal: at least 0.8 of its
 rate), and the busy-poll host (against the emulator's ``--busy-poll`` UDP path; its TCP stays
 on the event loop) beside a ping-pong whose two ends both spin (goal: at least 0.5).
 
-Two devices: SPBS with the wall scene, and the null device (identity kinematics,
-``devices/null.py``) with the null scene (no effect: free space), whose row is the
-framework's own cost apart from the kinematics and the rendering: the goals are for it.
+Two devices: SPBS with the wall scene (the emulator's multibody plant, the operator's hand
+pushing into the wall), and the null device (identity kinematics, ``devices/null.py``) with
+the null scene (no effect: free space) against the emulator's simple plant without a hand,
+whose row is the framework's own cost apart from the kinematics, the rendering and the
+emulated physics: the goals are for it.
 
 Like with like (docs/design.md, "Performance"): the host side (this process, and the
 ping-pong's client) runs on one CPU and the box side (the emulator, and the ping-pong's echo
@@ -70,15 +72,18 @@ from runtime.options import add_packet_size_arguments
 GOALS = {"asyncio": 0.8, "busy-poll": 0.5}
 #: the scene of the null row: a list of no effects, free space (``host.as_scene``)
 NULL_SCENE: list = []
-#: device -> (the device the host and the emulator run, the scene, what the report calls it)
+#: device -> (the device the host and the emulator run, the scene, what the report calls it,
+#: the emulator's physics): SPBS with its multibody plant and the operator's hand pushing into
+#: the wall; the null device with the simple plant and no hand, since its row is the
+#: framework's own cost, and the emulated physics is the box's work, not the framework's
+#: (MuJoCo and the hand took the box's CPU to 0.96 at 10 kHz, and the loop from 12.9 to
+#: 7.9-9.8 kHz, when the null row ran them)
 CASES = {
-    "spbs": ("spbs", "wall", "wall"),
-    "null": ("null", NULL_SCENE, "null scene"),
+    "spbs": ("spbs", "wall", "wall", ("--operator", "wall-push")),
+    "null": ("null", NULL_SCENE, "null scene", ("--plant", "simple", "--operator", "idle")),
 }
 #: the row the goals are for: the framework's own cost
 GOAL_CASE = "null"
-#: the emulator's simulated operator in every row
-OPERATOR = "wall-push"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -147,8 +152,8 @@ def closed_loop(
 ) -> host.RunResult:
     """One run of ``device`` (a key of ``CASES``) against a fresh emulator subprocess, the
     emulator on the box's CPU; the caller places this process."""
-    model, scene, _ = CASES[device]
-    args = ["--device", model, "--operator", OPERATOR, "--quiet"]
+    model, scene, _, physics = CASES[device]
+    args = ["--device", model, *physics, "--quiet"]
     if driver == "busy-poll" and transport == "udp":
         # both ends spin, like the raw busy-poll ping-pong (the emulator spins on UDP only:
         # a spinning thread would starve its event loop, which serves TCP)
@@ -528,8 +533,8 @@ def measure_page_row(
     page_priority: str = "normal",
 ) -> dict:
     """The loop's rate with the page connected and without it, interleaved in one run."""
-    model, scene, _ = CASES[device]
-    args = ["--device", model, "--operator", OPERATOR, "--quiet"]
+    model, scene, _, physics = CASES[device]
+    args = ["--device", model, *physics, "--quiet"]
     if driver == "busy-poll" and transport == "udp":
         args.append("--busy-poll")
     if step is not None:
