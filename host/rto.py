@@ -17,9 +17,9 @@ others share, so TCP waits out nearly every delayed segment. Here a spurious res
 small datagram each way on the box's own link, and no time: the box answers it with the
 sample it already sent and the host counts the second copy ``late``, not ``lost``. What a
 timeout costs is time: each lost datagram stalls the loop for the whole timeout. Measured
-between two network namespaces at 5 % loss each way (``python -m bench loss``), the asyncio
-loop kept about 0.8 of its lossless rate with K = 4 and about 0.9 with K = 2, at the price of
-about 2 % of the lossless cycles resent spuriously instead of about 1 %.
+between two network namespaces at 5 % loss each way (``python -m bench loss``), the loop
+(either driver) kept 0.74-0.84 of its lossless rate with K = 4 and 0.85-0.92 with K = 2, at the
+price of about 2 % of the lossless cycles resent spuriously instead of about 1 %.
 
 The bounds (``RTO_MIN_S``, ``RTO_MAX_S``):
 
