@@ -33,7 +33,6 @@ from das_emulator.plant.operator import (
     raised_cosine,
 )
 from das_emulator.plant.params import PlantParams, load_plant_params
-from devices.registry import load_device
 from devices.twin_pantograph import TwinPantograph
 from host.testing import EmulatorProcess
 
@@ -74,13 +73,6 @@ text = "halfway"
 label = "B"
 t_s = 2.5
 """
-
-
-@pytest.fixture(scope="module")
-def twin() -> TwinPantograph:
-    device = load_device("twin_pantograph")
-    assert isinstance(device, TwinPantograph)
-    return device
 
 
 @pytest.fixture(scope="module")

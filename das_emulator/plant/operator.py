@@ -86,6 +86,7 @@ import numpy as np
 from das_emulator.plant.params import WallPushProfile
 from protocol.errors import ConfigurationError
 from runtime.recording import RecordingError, read_recording
+from runtime.shipped import shipped_file, shipped_names
 
 DEFAULT_OPERATOR = "wall-push"
 OPERATOR_NAMES = (
@@ -536,21 +537,12 @@ def _path_target(
 
 def available_path_programs() -> list[str]:
     """Names of the shipped waypoint programs."""
-    return sorted(p.stem for p in PROGRAMS_DIR.glob("*.toml"))
+    return shipped_names(PROGRAMS_DIR)
 
 
 def path_program_file(name_or_path: str | Path) -> Path:
     """The file of a shipped program name, or the given ``.toml`` path."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml":
-        return path
-    shipped = PROGRAMS_DIR / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        raise OperatorSpecError(
-            f"unknown path program {str(name_or_path)!r}; shipped programs: "
-            f"{', '.join(available_path_programs())} (or give the path of a .toml file)"
-        )
-    return shipped
+    return shipped_file(PROGRAMS_DIR, name_or_path, "path program", "programs", OperatorSpecError)
 
 
 def _is_number(value: object) -> bool:

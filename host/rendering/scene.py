@@ -38,6 +38,7 @@ from host.rendering.errors import ParamError, SceneError
 from host.rendering.params import Vector, build
 from host.rendering.registry import available_effect_types, lookup_effect
 from host.rendering.vec import saturate
+from runtime.shipped import shipped_file, shipped_names
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = "wall"
@@ -132,21 +133,12 @@ class Scene:
 
 def available_scenes() -> list[str]:
     """Names of the shipped scenes."""
-    return sorted(p.stem for p in SCENES_DIR.glob("*.toml"))
+    return shipped_names(SCENES_DIR)
 
 
 def scene_path(name_or_path: str | Path) -> Path:
     """The file of a shipped scene name, or the given .toml path."""
-    path = Path(name_or_path)
-    if path.suffix == ".toml":
-        return path
-    shipped = SCENES_DIR / f"{name_or_path}.toml"
-    if not shipped.is_file():
-        raise SceneError(
-            f"unknown scene {str(name_or_path)!r}; shipped scenes: "
-            f"{', '.join(available_scenes())} (or give the path of a .toml file)"
-        )
-    return shipped
+    return shipped_file(SCENES_DIR, name_or_path, "scene", "scenes", SceneError)
 
 
 def _types_hint() -> str:

@@ -26,13 +26,6 @@ ENCODER_RESOLUTION_RAD = math.radians(0.09)  # "a resolution of 0.09 degrees"
 
 
 @pytest.fixture(scope="module")
-def twin() -> TwinPantograph:
-    device = load_device("twin_pantograph")
-    assert isinstance(device, TwinPantograph)
-    return device
-
-
-@pytest.fixture(scope="module")
 def configurations(twin: TwinPantograph) -> np.ndarray:
     return twin.sample_joints(np.random.default_rng(7), 60, margin=0.0)
 

@@ -15,7 +15,6 @@ from das_emulator.plant.closure import assemble, tip_jacobian
 from das_emulator.plant.multibody import MultibodyPlant
 from das_emulator.plant.operator import IdleOperator, make_operator
 from das_emulator.plant.params import PlantParams, load_plant_params
-from devices.registry import load_device
 from devices.twin_pantograph import TwinPantograph
 
 #: the emulator's kinematics period: torques are set and the plant advanced on this grid (s)
@@ -26,13 +25,6 @@ CLOSURE_M = 1.0e-4
 N_SAMPLES = 300
 #: task-space steps from home to each sample (a continuous, consistent assembly path)
 PATH_STEPS = 10
-
-
-@pytest.fixture(scope="module")
-def twin() -> TwinPantograph:
-    device = load_device("twin_pantograph")
-    assert isinstance(device, TwinPantograph)
-    return device
 
 
 @pytest.fixture(scope="module")
