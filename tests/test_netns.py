@@ -377,8 +377,9 @@ def test_after_a_short_cut_the_latched_fault_is_left_only_through_the_no_step_ru
     - the host's side: the commands that reached the box while it was latched are read off the
       wire (a packet socket on the box's veth end, kernel-stamped; those that arrived while
       the cut was in force are left out, since the rule dropped them after the tap saw
-      them), non-zero ones among them, and the box counted them valid; the host's recording
-      shows what it commanded meanwhile;
+      them), non-zero ones among them, and the box counted the host's zeros valid (read on
+      the first answer after the clear); the host's recording shows what it commanded
+      meanwhile;
     - no step on leaving: the last command to reach the box before the clear, from the wire,
       was all zero (the clear happened between two answers: some moment between them must
       follow an all-zero command with no other command in between)."""
@@ -417,7 +418,8 @@ def test_after_a_short_cut_the_latched_fault_is_left_only_through_the_no_step_ru
         f"{(sc.box_time(latched[widest]) - t_trip) * 1e3:.0f} ms after the trip, while run 1 "
         f"ended {(sc.run1_end - t_trip) * 1e3:.0f} ms after it); {len(arrived)} commands "
         f"reached the box while latched, {sum(not f.is_zero for f in arrived)} non-zero; the "
-        f"box counted {latched[-1].valid - latched[0].valid} valid commands; the host recorded "
+        f"box counted {latched[-1].valid - latched[0].valid} valid commands (by the clear's answer "
+        f"{polls[clear].valid - latched[0].valid}); the host recorded "
         f"{len(recorded)} cycles in that time, {sum(recorded)} with a non-zero torque"
     )
     print(figures)  # shown by pytest -rP
@@ -429,7 +431,10 @@ def test_after_a_short_cut_the_latched_fault_is_left_only_through_the_no_step_ru
     # recording shows the host commanded (and recorded) zero torque meanwhile
     # (the host clears the fault within a few ms of the link's return, so few or none arrive)
     assert all(f.is_zero for f in arrived), f"a non-zero command reached the box; {figures}"
-    assert latched[-1].valid > latched[0].valid, figures
+    # the box counted the host's zeros valid: read on the first answer after the clear, since
+    # the host clears within about a round trip of the box's first zero, often between two
+    # answers (the wire check below shows the last command before the clear was all zero)
+    assert polls[clear].valid > latched[0].valid, figures
 
     before = sc.commands(float("-inf"), t_clear)
     ok = any(
