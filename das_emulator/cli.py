@@ -49,7 +49,8 @@ from protocol.management import (
 )
 from runtime.aio import loop_name, run
 from runtime.exits import exit_status
-from runtime.options import add_packet_size_arguments
+from runtime.options import add_packet_size_arguments, add_realtime_argument
+from runtime.realtime import set_process_realtime
 from runtime.secrets import read_secret_file
 
 #: the watchdog timeouts the box accepts, in ms (the same bounds as a configure request)
@@ -288,6 +289,7 @@ def build_parser() -> argparse.ArgumentParser:
         "(lowest latency, one core at 100%%); TCP and management stay on the event "
         "loop",
     )
+    add_realtime_argument(p, what="the box's process")
     p.add_argument("--no-uvloop", action="store_true", help="use the default asyncio loop")
     p.add_argument("--quiet", action="store_true", help="no summary at exit")
     return p
@@ -330,7 +332,9 @@ async def serve(args: argparse.Namespace) -> dict:
         f"{ep.host}:{ep.mgmt_port} (device {args.device}, plant {plant_kind}, "
         f"operator {args.operator}, "
         f"profile {args.profile}, watchdog {args.watchdog_ms:g} ms, "
-        f"{'claims need the secret' if secret is not None else 'no secret'}, {loop_name(loop)})",
+        f"{'claims need the secret' if secret is not None else 'no secret'}, {loop_name(loop)}"
+        + (f", real-time priority {args.realtime}" if getattr(args, "realtime", None) else "")
+        + ")",
         flush=True,
     )
     gc.collect()
@@ -357,6 +361,11 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
         parser.error(f"--port {MAX_PORT} leaves no PORT + 1 for management: give --mgmt-port")
     if args.mgmt_port is not None and args.mgmt_port == args.port != 0:
         parser.error("--mgmt-port must differ from --port")
+    if args.realtime is not None and args.busy_poll:
+        parser.error(
+            "--realtime is not for --busy-poll: its thread spins, and at real-time priority "
+            "it would take its core from everything else"
+        )
     return args
 
 
@@ -373,6 +382,7 @@ def main(argv: list[str] | None = None) -> int:
 
     def serve_until_stopped() -> int:
         args.secret = startup_secret(args)
+        set_process_realtime(args.realtime)  # before any thread starts: they inherit it
         summary = run(serve(args), use_uvloop=not args.no_uvloop)
         if not args.quiet:
             print("das-emulator stopped: " + json.dumps(summary), flush=True)

@@ -33,6 +33,9 @@ INF = float("inf")
 class BusyPollLink:
     """A connected, non-blocking data socket driven by a spinning loop."""
 
+    #: it keeps its CPU busy between packets (no real-time priority for it: ``HapticDevice.run``)
+    spins = True
+
     def __init__(self, kind: str, host: str, port: int) -> None:
         if kind not in ("udp", "tcp"):
             raise ConfigurationError(f"transport must be udp or tcp, got {kind!r}")

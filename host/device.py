@@ -45,7 +45,13 @@ from protocol.errors import (
 )
 from protocol.layouts import CONTROL_BASE_SIZE, SAMPLE_BASE_SIZE, control_layout, sample_layout
 from protocol.management import MODE_LOCKSTEP, HelloReply, Status, normalise_secret
-from runtime.realtime import quiet_gc
+from runtime.realtime import (
+    RealtimeError,
+    check_realtime_allowed,
+    check_realtime_priority,
+    quiet_gc,
+    realtime_priority,
+)
 
 #: cycles run with zero force before the stability guard judges the scene at the measured rate
 STABILITY_CHECK_AFTER_CYCLES = 500
@@ -402,6 +408,7 @@ class HapticDevice:
         rate_hz: float | None = None,
         controller: str = "direct",
         teleop: Any = None,
+        realtime_priority: int | None = None,
     ) -> RunResult:
         """Run the haptic loop over ``scene`` until ``duration_s`` is over, ``stop()`` is
         called, or (with ``handle_signals``) Ctrl-C / SIGTERM. ``scene``: a ``Scene``, an
@@ -429,9 +436,25 @@ class HapticDevice:
         tool by interface control and render the scene on a virtual slave block, fed straight
         back or through Lawrence's teleoperation architecture (``host.control.teleop``), with
         gains, target and slave from the teleoperation file ``teleop`` (None: the shipped
-        one, the planar-environment paper's values)."""
+        one, the planar-environment paper's values).
+
+        ``realtime_priority``: run the loop's thread under Linux's SCHED_FIFO at this priority
+        (1-99; ``runtime.realtime``) for the run, so that no normal thread, the kernel's
+        included, takes its CPU between a reply and the next command; the policy it had is
+        given back at the end. Refused (a ``RealtimeError``, before the run) where the system
+        does not allow it (not root, no CAP_SYS_NICE, no rtprio limit) and with a driver that
+        spins (busy-poll), which would take its core from everything else. None (the
+        default): the normal policy."""
         core = self._check_open("run")
         rate_hz = check_rate(rate_hz)
+        realtime = check_realtime_priority(realtime_priority)
+        if realtime is not None and getattr(self._driver, "spins", False):
+            raise RealtimeError(
+                f"realtime_priority: the {self.driver_name} driver spins on its socket; at "
+                "real-time priority it would take its core from everything else: use the "
+                "asyncio driver"
+            )
+        check_realtime_allowed(realtime)
         from host.control.teleop import check_controller, make_law
 
         check_controller(controller)
@@ -466,9 +489,17 @@ class HapticDevice:
         self._running = True
         self._stepping = False
         try:
-            return await _Run(self, core, built_scene, recorder, stability, rate_hz, law).go(
-                duration_s, handle_signals
+            run = _Run(
+                self,
+                core,
+                built_scene,
+                recorder,
+                stability,
+                rate_hz,
+                law,
+                realtime_priority=realtime,
             )
+            return await run.go(duration_s, handle_signals)
         finally:
             self._running = False
             self._stop = None
@@ -625,8 +656,12 @@ class _Run:
         stability: str,
         rate_hz: float | None = None,
         law=None,
+        *,
+        realtime_priority: int | None = None,
     ):
         self.dev = dev
+        #: the SCHED_FIFO priority of the loop's thread during the run (None: the normal policy)
+        self.realtime_priority = realtime_priority
         #: the set rate of a fixed-rate run; None: free-running
         self.rate_hz = rate_hz
         self.core = core
@@ -676,6 +711,7 @@ class _Run:
             # the collector's start-up pass first: once a latched fault is cleared, the
             # box's watchdog gives 20 ms until the first command
             gc_quiet.enter_context(quiet_gc())
+            gc_quiet.enter_context(realtime_priority(self.realtime_priority))
             await dev._clear_latched_fault("before the run")
             self.faults.extend(dev.faults[before:])
             pacer = None if self.rate_hz is None else Pacer(self.rate_hz)

@@ -30,6 +30,8 @@ class Driver(Protocol):
     """A connected data socket that runs a ``LockStepCore``."""
 
     kind: str  # "udp" or "tcp"
+    # a driver that keeps its CPU busy between packets sets ``spins = True``: it is refused
+    # real-time priority (``HapticDevice.run(realtime_priority=...)``)
     local_port: int | None  # known after ``connect``, before the box is claimed
 
     async def connect(self, timeout_s: float = 1.0) -> None:

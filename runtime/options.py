@@ -29,3 +29,35 @@ def add_packet_size_arguments(parser: argparse.ArgumentParser, *, rx_help: str, 
         help=f"{tx_help} (even, {CONTROL_SIZES[0]}..{CONTROL_SIZES[-1]}; default "
         f"{CONTROL_BASE_SIZE})",
     )
+
+
+def realtime_priority_arg(text: str) -> int:
+    """argparse type of ``--realtime``: a SCHED_FIFO priority, 1..99."""
+    from runtime.realtime import RealtimeError, check_realtime_priority
+
+    try:
+        priority = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"a priority is a whole number, got {text!r}") from None
+    try:
+        return check_realtime_priority(priority, "--realtime")
+    except RealtimeError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def add_realtime_argument(parser: argparse.ArgumentParser, *, what: str) -> None:
+    """``--realtime [PRIORITY]``: ``what`` at Linux's SCHED_FIFO (``runtime.realtime``)."""
+    from runtime.realtime import DEFAULT_REALTIME_PRIORITY
+
+    parser.add_argument(
+        "--realtime",
+        nargs="?",
+        type=realtime_priority_arg,
+        const=DEFAULT_REALTIME_PRIORITY,
+        default=None,
+        metavar="PRIORITY",
+        help=f"run {what} at real-time priority (SCHED_FIFO, 1-99, default "
+        f"{DEFAULT_REALTIME_PRIORITY}), so that no normal thread, the kernel's included, takes "
+        "its CPU for milliseconds; needs root, CAP_SYS_NICE or an rtprio limit (ulimit -r); "
+        "not with --busy-poll/--driver busy-poll, which spin (default: the normal policy)",
+    )

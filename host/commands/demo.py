@@ -56,6 +56,8 @@ def run(args: argparse.Namespace) -> int:
         args.profile,
         "--quiet",
     ]
+    if args.realtime is not None:  # the box is the other half of the loop: it runs so too
+        emulator_args += ["--realtime", str(args.realtime)]
     if secret_from_args(args) is not None:  # a bad file is refused here, before the box starts
         emulator_args += ["--secret-file", args.secret_file]
     try:

@@ -29,7 +29,8 @@ from host.pacing import check_rate
 from host.results import RunResult
 from host.web import DEFAULT_WEB_PORT, WEB_HOST
 from runtime.aio import run as run_async
-from runtime.options import add_packet_size_arguments
+from runtime.options import add_packet_size_arguments, add_realtime_argument
+from runtime.realtime import check_realtime_allowed
 from runtime.recording import check_recording_path
 
 HELP = "run the haptic loop against a box (real or emulated)"
@@ -163,6 +164,7 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
         help="teleoperation file of target tool, slave block and gains (default: the shipped "
         "one, the paper's values; see docs/api.md)",
     )
+    add_realtime_argument(p, what="the loop's thread")
     p.add_argument(
         "--gravity-compensation",
         action=argparse.BooleanOptionalAction,
@@ -178,6 +180,14 @@ def connect_from_args(args: argparse.Namespace, das: str | None = None) -> Hapti
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError("--duration must be a positive number of seconds")
     check_rate(args.rate, "--rate")  # refused before any connection
+    realtime = getattr(args, "realtime", None)
+    if realtime is not None:  # so is a real-time priority the system would refuse
+        if getattr(args, "driver", None) == "busy-poll":
+            raise CliError(
+                "--realtime is not for --driver busy-poll: it spins, and at real-time priority "
+                "it would take its core from everything else"
+            )
+        check_realtime_allowed(realtime, "--realtime")
     if args.torque_limit is not None and not (
         math.isfinite(args.torque_limit) and args.torque_limit > 0
     ):
@@ -228,6 +238,7 @@ async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: 
             rate_hz=args.rate,
             controller=controller,
             teleop=teleop,
+            realtime_priority=getattr(args, "realtime", None),
         )
         if not dashboard:
             return await run
