@@ -52,6 +52,7 @@ from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, Ti
 from rich.table import Table
 
 import host
+from bench.pingpong import EchoServer, ping
 from bench.pingpong import measure as ping_measure
 from bench.timing import (
     Placement,
@@ -65,7 +66,8 @@ from bench.timing import (
     report_console,
 )
 from host.testing import EmulatorProcess
-from protocol.errors import HapticError
+from protocol.errors import ConfigurationError, HapticError
+from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS
 from runtime.aio import run as run_async
 from runtime.options import add_packet_size_arguments
 
@@ -118,6 +120,15 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         type=comma_choices(*CASES),
         default="spbs,null",
         help="spbs (with the wall), null (identity kinematics, no force) or spbs,null (default)",
+    )
+    parser.add_argument(
+        "--split",
+        action="store_true",
+        help="also, in every pair of each asyncio row, three more baselines that tell where "
+        "the gap to the raw ping-pong is: the ping-pong with both ends on the event loop "
+        "(uvloop), the host alone (against the raw echo server, as a box without a "
+        "management channel) and the box alone (the emulator against the raw blocking "
+        "client); with the packet sizes without sequence numbers only (8/16, the default)",
     )
     add_cpus_argument(parser)
     add_packet_size_arguments(
@@ -200,6 +211,65 @@ def run_wall(
     return run_loop(emu, transport, driver, rx, tx, duration_s)
 
 
+def host_alone(
+    transport: str,
+    driver: str,
+    rx: int,
+    tx: int,
+    duration_s: float,
+    device: str,
+    placement: Placement | None,
+) -> float:
+    """The host's loop rate against the raw echo server (a box that answers at once, as a box
+    without a management channel, ``raw=True``), the server on the box's CPU: the host's
+    share of the cycle without the emulator's."""
+    model, scene, _, _ = CASES[device]
+    box_cpu = None if placement is None else placement.box
+    with EchoServer(transport, False, tx, rx, box_cpu) as server:
+
+        async def go() -> host.RunResult:
+            async with host.connect(
+                f"127.0.0.1:{server.port}", device=model, transport=transport, driver=driver,
+                rx_bytes=rx, tx_bytes=tx, raw=True, check_device=False, connect_timeout_s=2.0,
+            ) as dev:  # fmt: skip
+                return await dev.run(scene, duration_s=duration_s, stability="warn")
+
+        result = run_async(go())
+    if not result.ok:
+        raise HapticError(f"the host against the raw echo server: {result.error}")
+    return result.rate_hz
+
+
+def box_alone(
+    transport: str, rx: int, tx: int, duration_s: float, device: str, placement: Placement | None
+) -> float:
+    """The raw blocking client's round trips a second against the emulator (as the row runs
+    it, on the box's CPU): the box's share of the cycle without the host's."""
+    model, _, _, physics = CASES[device]
+    with EmulatorProcess(["--device", model, *physics, "--quiet"]) as emu:
+        if placement is not None:
+            pin(emu.proc.pid, placement.box)
+        return ping(transport, emu.data_port, rx, tx, duration_s).rate_hz
+
+
+#: the ``--split`` baselines: JSON key -> what the report calls it
+SPLITS = {
+    "event_loop": "both ends on the event loop",
+    "host_alone": "host alone (raw echo)",
+    "box_alone": "box alone (raw client)",
+}
+
+
+def check_split(rx: int, tx: int) -> None:
+    """``--split`` needs packets without sequence numbers: the raw echo answers with zeros,
+    and the raw client echoes none."""
+    if SAMPLE_LAYOUTS[rx].has("seq") or CONTROL_LAYOUTS[tx].has("echo_seq"):
+        raise ConfigurationError(
+            f"--split needs packet sizes without sequence numbers (8/16), not {rx}/{tx}: the "
+            "raw echo server and the raw client carry none"
+        )
+
+
 def measure_row(
     device: str,
     transport: str,
@@ -210,11 +280,14 @@ def measure_row(
     repeat: int,
     placement: Placement | None,
     step=None,
+    split: bool = False,
 ) -> dict:
     """``repeat`` framework (A) and baseline (B) runs, A B A B ...; ``step(what)`` is told
-    what runs next."""
+    what runs next. ``split`` (asyncio rows): each pair also runs the ``SPLITS`` baselines."""
     busy = driver == "busy-poll"
+    split = split and not busy
     runs, raws = [], []
+    splits: dict[str, list[float]] = {key: [] for key in SPLITS} if split else {}
     for k in range(repeat):
         if step is not None:
             step(f"{device} {transport} {driver}: loop {k + 1}/{repeat}")
@@ -228,8 +301,28 @@ def measure_row(
         if step is not None:
             step(f"{device} {transport} {driver}: raw ping-pong {k + 1}/{repeat}")
         raws.append(ping_measure(transport, rx, tx, duration_s, busy, placement).rate_hz)
+        if split:
+            if step is not None:
+                step(f"{device} {transport} {driver}: split baselines {k + 1}/{repeat}")
+            splits["event_loop"].append(
+                ping_measure(transport, rx, tx, duration_s, False, placement, True).rate_hz
+            )
+            splits["host_alone"].append(
+                host_alone(transport, driver, rx, tx, duration_s, device, placement)
+            )
+            splits["box_alone"].append(box_alone(transport, rx, tx, duration_s, device, placement))
     rates = [r.rate_hz for r in runs]
     ratios = paired_ratios(list(zip(rates, raws, strict=True)))
+    split_figures = {}
+    for key, values in splits.items():
+        per_raw = paired_ratios(list(zip(values, raws, strict=True)))
+        split_figures[key] = {
+            "rate_hz": statistics.median(values),
+            "rates_hz": values,
+            "per_raw": per_raw["ratio"],
+            "per_raw_min": per_raw["ratio_min"],
+            "per_raw_max": per_raw["ratio_max"],
+        }
     goal = GOALS[driver] if device == GOAL_CASE else None
     return {
         "device": device,
@@ -252,6 +345,7 @@ def measure_row(
         "goal_met": None if goal is None else ratios["ratio"] >= goal,
         "lost": sum(r.lost for r in runs),
         "max_force_n": max(r.max_force_n for r in runs),
+        "split": split_figures or None,
     }
 
 
@@ -266,8 +360,11 @@ def measure(
     repeat: int = 3,
     placement: Placement | None = None,
     step=None,
+    split: bool = False,
 ) -> list[dict]:
     """Every (device, transport, driver) row, this process on the host's CPU throughout."""
+    if split:
+        check_split(rx, tx)
     rows = []
     with host_placed(placement):
         for device in devices:
@@ -275,7 +372,16 @@ def measure(
                 for driver in drivers:
                     rows.append(
                         measure_row(
-                            device, transport, driver, rx, tx, duration_s, repeat, placement, step
+                            device,
+                            transport,
+                            driver,
+                            rx,
+                            tx,
+                            duration_s,
+                            repeat,
+                            placement,
+                            step,
+                            split,
                         )
                     )
     return rows
@@ -742,9 +848,15 @@ def _items(text: str) -> list[str]:
 def run(args: argparse.Namespace) -> int:
     transports, drivers, devices = _items(args.transport), _items(args.driver), _items(args.device)
     page = getattr(args, "page", "none")
-    total = (
-        len(transports) * len(drivers) * len(devices) * (1 if page != "none" else args.repeat * 2)
-    )
+    split = getattr(args, "split", False)
+    if split:
+        if page != "none":
+            raise ConfigurationError(
+                "--split measures the loop, not the live view: not with --page"
+            )
+        check_split(args.rx_bytes, args.tx_bytes)  # before anything is started
+    per_row = args.repeat * (2 + (3 if split else 0))
+    total = len(transports) * len(drivers) * len(devices) * (1 if page != "none" else per_row)
     columns = (
         TextColumn("{task.description}"),
         BarColumn(),
@@ -788,6 +900,7 @@ def run(args: argparse.Namespace) -> int:
                 repeat=args.repeat,
                 placement=args.cpus,
                 step=step,
+                split=split,
             )
     if args.json:
         print(json.dumps(rows, indent=2))
@@ -829,6 +942,27 @@ def print_report(rows: list[dict], args: argparse.Namespace) -> None:
         "then its raw ping-pong (blocking for asyncio, both ends spinning for busy-poll); "
         "min..max: the spread of the pairs' ratios. The goals are for the null row (the "
         "framework's own cost): asyncio >= 0.8, busy-poll >= 0.5."
+    )
+    split_rows = [r for r in rows if r.get("split")]
+    if not split_rows:
+        return
+    t = Table(title="--split: where the gap is, each baseline / the blocking raw ping-pong")
+    for col in ("device, scene", "transport", "loop / raw", *SPLITS.values()):
+        t.add_column(col, justify="right")
+    for r in split_rows:
+        cells = [
+            f"{r['split'][key]['per_raw']:.2f} ({r['split'][key]['per_raw_min']:.2f}.."
+            f"{r['split'][key]['per_raw_max']:.2f})"
+            for key in SPLITS
+        ]
+        t.add_row(f"{r['device']}, {r['scene']}", r["transport"], f"{r['ratio']:.2f}", *cells)
+    console.print(t)
+    console.print(
+        "Each cell: the median over the pairs of that baseline's rate / the blocking raw "
+        "ping-pong's rate in the same pair (min..max). Both ends on the event loop: the floor "
+        "of any loop run by event loops on both sides; host alone: the framework's host "
+        "against a box that answers at once; box alone: the emulator against a client that "
+        "sends at once."
     )
 
 

@@ -2,9 +2,14 @@
 same sizes on this machine, measured in the same run as the framework (docs/design.md,
 "Performance").
 
-``python -m bench.pingpong serve --transport udp|tcp [--busy-poll]`` is the echo server; it
-prints ``listening PORT`` and answers every packet with one of ``--reply-bytes``.
-``ping(...)`` is the client: a blocking (or busy-polling) loop for a given duration.
+``python -m bench.pingpong serve --transport udp|tcp [--busy-poll | --event-loop]`` is the
+echo server; it prints ``listening PORT`` and answers every packet with one of
+``--reply-bytes``. ``ping(...)`` is the client: a blocking (or busy-polling) loop for a given
+duration. ``ping_event_loop(...)`` is the client on the event loop the host uses (uvloop,
+``runtime.aio``), against the server's ``--event-loop``: a protocol callback that sends the
+next request from the reply's ``datagram_received`` / ``data_received``, with nothing else in
+it, the floor of any loop run by an event loop on both sides, as the asyncio host and the
+emulator are.
 ``measure(..., placement=...)`` runs the client on the host's CPU and the echo server on the
 box's, as the closed loop runs the host and the emulator (``bench.timing.Placement``).
 """
@@ -12,6 +17,7 @@ box's, as the closed loop runs the host and the emulator (``bench.timing.Placeme
 from __future__ import annotations
 
 import argparse
+import asyncio
 import socket
 import subprocess
 import sys
@@ -21,6 +27,7 @@ from dataclasses import dataclass
 from bench.timing import Placement, host_placed, pin, positive_int
 from protocol.errors import HapticError
 from protocol.framing import FrameReassembler
+from runtime.aio import run as run_async
 
 
 @dataclass(frozen=True, slots=True)
@@ -37,8 +44,13 @@ class PingResult:
         return self.round_trips / self.elapsed_s if self.elapsed_s > 0 else 0.0
 
 
-def _serve(transport: str, busy_poll: bool, request_bytes: int, reply_bytes: int) -> None:
+def _serve(
+    transport: str, busy_poll: bool, request_bytes: int, reply_bytes: int, event_loop: bool = False
+) -> None:
     reply = bytes(reply_bytes)
+    if event_loop:
+        run_async(_serve_event_loop(transport, request_bytes, reply))
+        return
     if transport == "udp":
         sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
         sock.bind(("127.0.0.1", 0))
@@ -85,6 +97,7 @@ class EchoServer:
         request_bytes: int,
         reply_bytes: int,
         cpu: int | None = None,
+        event_loop: bool = False,
     ):
         self.transport = transport
         cmd = [
@@ -95,6 +108,8 @@ class EchoServer:
         ]  # fmt: skip
         if busy_poll:
             cmd.append("--busy-poll")
+        if event_loop:
+            cmd.append("--event-loop")
         self.proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, text=True)
         if cpu is not None:
             try:
@@ -169,6 +184,112 @@ def ping(
     return PingResult(transport, busy_poll, rx_bytes, tx_bytes, n, elapsed)
 
 
+class _EchoProtocol(asyncio.Protocol, asyncio.DatagramProtocol):
+    """The event-loop echo: a reply for each request (UDP datagram, or TCP frame)."""
+
+    def __init__(self, request_bytes: int, reply: bytes, done: asyncio.Future) -> None:
+        self.reply = reply
+        self.frames = FrameReassembler(request_bytes)
+        self.done = done
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        if data == b"quit":
+            self.done.set_result(None)
+            return
+        self.transport.sendto(self.reply, addr)
+
+    def data_received(self, data: bytes) -> None:
+        for _ in self.frames.feed(data):
+            self.transport.write(self.reply)
+
+    def connection_lost(self, exc) -> None:
+        if not self.done.done() and isinstance(self.transport, asyncio.Transport):
+            self.done.set_result(None)
+
+
+async def _serve_event_loop(transport: str, request_bytes: int, reply: bytes) -> None:
+    loop = asyncio.get_running_loop()
+    done = loop.create_future()
+
+    def protocol():
+        return _EchoProtocol(request_bytes, reply, done)
+
+    if transport == "udp":
+        endpoint, _ = await loop.create_datagram_endpoint(protocol, local_addr=("127.0.0.1", 0))
+        port = endpoint.get_extra_info("sockname")[1]
+    else:
+        server = await loop.create_server(protocol, "127.0.0.1", 0)
+        sock = server.sockets[0]
+        port = sock.getsockname()[1]
+    print(f"listening {port}", flush=True)
+    await done
+
+
+class _PingProtocol(asyncio.Protocol, asyncio.DatagramProtocol):
+    """The event-loop client: the next request is sent from the callback of each reply."""
+
+    def __init__(self, transport: str, request: bytes, rx_bytes: int) -> None:
+        self.kind = transport
+        self.request = request
+        self.frames = FrameReassembler(rx_bytes)
+        self.replies = 0
+
+    def connection_made(self, transport) -> None:
+        self.transport = transport
+        if self.kind == "udp":
+            self.send = transport.sendto
+            return
+        self.send = transport.write
+        transport.get_extra_info("socket").setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
+
+    def datagram_received(self, data: bytes, addr) -> None:
+        self.replies += 1
+        self.send(self.request)
+
+    def data_received(self, data: bytes) -> None:
+        for _ in self.frames.feed(data):
+            self.replies += 1
+            self.send(self.request)
+
+
+def ping_event_loop(
+    transport: str, port: int, rx_bytes: int, tx_bytes: int, duration_s: float
+) -> PingResult:
+    """The ping-pong with both ends on an event loop: ``tx_bytes`` out from each reply's
+    callback, for ``duration_s`` after a warm-up."""
+
+    async def go() -> tuple[int, float]:
+        loop = asyncio.get_running_loop()
+        request = bytes(tx_bytes)
+
+        def protocol():
+            return _PingProtocol(transport, request, rx_bytes)
+
+        if transport == "udp":
+            conn, proto = await loop.create_datagram_endpoint(
+                protocol, remote_addr=("127.0.0.1", port)
+            )
+        else:
+            conn, proto = await loop.create_connection(protocol, "127.0.0.1", port)
+        try:
+            proto.send(request)
+            await asyncio.sleep(0.1)  # warm up
+            n0, t0 = proto.replies, time.perf_counter()
+            await asyncio.sleep(duration_s)
+            n, elapsed = proto.replies - n0, time.perf_counter() - t0
+            if transport == "udp":
+                proto.send(b"quit")
+            return n, elapsed
+        finally:
+            conn.close()
+
+    n, elapsed = run_async(go())
+    return PingResult(transport, False, rx_bytes, tx_bytes, n, elapsed)
+
+
 def _recv_exactly(recv, size: int, transport: str) -> None:
     if transport == "udp":
         recv(65536)
@@ -188,14 +309,18 @@ def measure(
     duration_s: float,
     busy_poll: bool = False,
     placement: Placement | None = None,
+    event_loop: bool = False,
 ) -> PingResult:
     """Start an echo server subprocess and ping it; with ``placement``, the server runs on the
-    box's CPU and this process (the client) on the host's."""
+    box's CPU and this process (the client) on the host's; ``event_loop``: both ends on the
+    event loop (``ping_event_loop``)."""
     box_cpu = None if placement is None else placement.box
     with (
         host_placed(placement),
-        EchoServer(transport, busy_poll, tx_bytes, rx_bytes, box_cpu) as server,
+        EchoServer(transport, busy_poll, tx_bytes, rx_bytes, box_cpu, event_loop) as server,
     ):
+        if event_loop:
+            return ping_event_loop(transport, server.port, rx_bytes, tx_bytes, duration_s)
         return ping(transport, server.port, rx_bytes, tx_bytes, duration_s, busy_poll)
 
 
@@ -205,11 +330,14 @@ def main(argv: list[str] | None = None) -> int:
     s = sub.add_parser("serve")
     s.add_argument("--transport", choices=("udp", "tcp"), default="udp")
     s.add_argument("--busy-poll", action="store_true")
+    s.add_argument("--event-loop", action="store_true")
     s.add_argument("--request-bytes", type=positive_int, default=16)
     s.add_argument("--reply-bytes", type=positive_int, default=8)
     args = p.parse_args(argv)
     try:
-        _serve(args.transport, args.busy_poll, args.request_bytes, args.reply_bytes)
+        _serve(
+            args.transport, args.busy_poll, args.request_bytes, args.reply_bytes, args.event_loop
+        )
     except KeyboardInterrupt:
         pass
     return 0

@@ -181,3 +181,24 @@ def test_the_loop_pins_the_emulator_to_the_box_cpu(monkeypatch):
     monkeypatch.setattr(bench.loop, "run_loop", run_loop)
     bench.loop.closed_loop("udp", "asyncio", 8, 16, 0.1, "null", Placement(host=cpu, box=cpu))
     assert seen["cpus"] == {cpu}
+
+
+@pytest.mark.parametrize("transport", ["udp", "tcp"])
+def test_split_gives_each_side_and_the_event_loops_their_own_baseline(transport):
+    r = subprocess.run(
+        [sys.executable, "-m", "bench", "loop", "--transport", transport, "--driver",
+         "asyncio,busy-poll", "--device", "null", "--repeat", "2", "--duration", "0.3",
+         "--split", "--json"],
+        capture_output=True, text=True, timeout=180,
+    )  # fmt: skip
+    assert r.returncode == 0, r.stderr + r.stdout
+    asyncio_row, busy_row = json.loads(r.stdout)
+    assert busy_row["driver"] == "busy-poll" and busy_row["split"] is None  # asyncio rows only
+    split = asyncio_row["split"]
+    assert set(split) == {"event_loop", "host_alone", "box_alone"}
+    for figures in split.values():
+        assert len(figures["rates_hz"]) == 2 and min(figures["rates_hz"]) > 0
+        per_raw = [a / b for a, b in zip(figures["rates_hz"], asyncio_row["raw_rates_hz"],
+                                         strict=True)]  # fmt: skip
+        assert figures["per_raw"] == pytest.approx(statistics.median(per_raw))
+        assert figures["per_raw_min"] <= figures["per_raw"] <= figures["per_raw_max"]

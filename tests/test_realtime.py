@@ -5,7 +5,6 @@ benchmark's rows at both policies. Timing is measured in bench/, never asserted 
 
 from __future__ import annotations
 
-import ctypes
 import json
 import os
 import resource
@@ -16,6 +15,7 @@ import threading
 import pytest
 
 import host
+from bench.loop import drop_priority_raising
 from host.testing import EmulatorProcess
 from runtime.aio import run as run_async
 from runtime.realtime import (
@@ -25,9 +25,6 @@ from runtime.realtime import (
     check_realtime_priority,
     realtime_priority,
 )
-
-PR_CAPBSET_DROP = 24
-CAP_SYS_NICE = 23
 
 
 def _allowed() -> bool:
@@ -45,9 +42,8 @@ needs_realtime = pytest.mark.skipif(
 
 def _without_sys_nice() -> None:
     """In the child before exec: no CAP_SYS_NICE after the exec, and an rtprio limit of 0."""
-    libc = ctypes.CDLL(None, use_errno=True)
-    if os.geteuid() == 0 and libc.prctl(PR_CAPBSET_DROP, CAP_SYS_NICE, 0, 0, 0) != 0:
-        raise OSError(ctypes.get_errno(), "prctl(PR_CAPBSET_DROP)")
+    if os.geteuid() == 0 and not drop_priority_raising():
+        raise OSError("cannot drop CAP_SYS_NICE from the bounding set")
     resource.setrlimit(resource.RLIMIT_RTPRIO, (0, 0))
 
 
