@@ -217,7 +217,8 @@ class DeviceModel(ABC):
     def counts_to_joints(self, counts: Sequence[float]) -> tuple[float, ...]:
         """Unwrapped encoder counts (one per joint; extra channels ignored) -> joints
         (``EncoderSpec.to_joint`` for each, folded into one multiply)."""
-        return tuple((c - off) * k for (off, k), c in zip(self._count_map, counts, strict=False))
+        # a list comprehension: half the cost of a generator on this per-cycle path
+        return tuple([(c - off) * k for (off, k), c in zip(self._count_map, counts, strict=False)])
 
     def joints_to_counts(self, q: Sequence[float]) -> tuple[int, ...]:
         return tuple(enc.to_counts(x) for enc, x in zip(self.encoders, q, strict=True))
@@ -238,15 +239,15 @@ class DeviceModel(ABC):
         """Joint torques (N*m, or N for a linear axis) -> motor currents (A). The motor
         torque is the joint torque divided by the transmission (motor turns per joint turn);
         a linear axis' force is first turned into a joint-side torque by metres_per_turn."""
-        return tuple(t * k for t, k in zip(tau, self._amps_per_effort, strict=False))
+        return tuple([t * k for t, k in zip(tau, self._amps_per_effort, strict=False)])
 
     def currents_to_joint_torques(self, currents: Sequence[float]) -> tuple[float, ...]:
         """Motor currents (A) -> joint torques (N*m, or N): the inverse of the above."""
-        return tuple(i / k for i, k in zip(currents, self._amps_per_effort, strict=False))
+        return tuple([i / k for i, k in zip(currents, self._amps_per_effort, strict=False)])
 
     def joint_torques_to_volts(self, tau: Sequence[float]) -> tuple[float, ...]:
         """Joint torques -> amplifier input volts (current / amplifier gain)."""
-        return tuple(t * k for t, k in zip(tau, self._volts_per_effort, strict=False))
+        return tuple([t * k for t, k in zip(tau, self._volts_per_effort, strict=False)])
 
     def motor_torque_limits_as_joint(self) -> tuple[float, ...]:
         """Each motor's torque limit expressed at its joint (N*m, or N)."""

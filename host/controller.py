@@ -61,7 +61,7 @@ def limit_torques(tau: Sequence[float], limits: Sequence[float]) -> tuple[tuple[
             scale = lim / a
     if scale == 1.0:
         return tuple(tau), 1.0
-    return tuple(t * scale for t in tau), scale
+    return tuple([t * scale for t in tau]), scale
 
 
 def gravity_compensation_for(device: DeviceModel, requested: bool | None) -> bool:

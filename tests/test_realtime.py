@@ -91,7 +91,11 @@ def test_the_calling_thread_alone_takes_the_priority_and_gives_it_back():
 @pytest.mark.skipif(sys.platform != "linux", reason="capabilities and rlimits are Linux's")
 @pytest.mark.parametrize(
     "module, args",
-    [("host", ["run", "--realtime", "--das", "127.0.0.1:9"]), ("das_emulator", ["--realtime"])],
+    [
+        ("host", ["run", "--realtime", "--das", "127.0.0.1:9"]),
+        ("host", ["demo", "--realtime", "--duration", "1"]),
+        ("das_emulator", ["--realtime"]),
+    ],
 )
 def test_without_the_capability_both_command_lines_refuse_in_one_line(module, args):
     r = cli(module, *args, unprivileged=True)
@@ -108,6 +112,7 @@ def test_without_the_capability_both_command_lines_refuse_in_one_line(module, ar
         ("host", ["run", "--realtime", "--driver", "busy-poll", "--das", "127.0.0.1:9"], "spins"),
         ("host", ["run", "--realtime", "0", "--das", "127.0.0.1:9"], "from 1 to 99"),
         ("host", ["demo", "--realtime", "x"], "whole number"),
+        ("host", ["demo", "--realtime", "--driver", "busy-poll"], "spins"),
         ("das_emulator", ["--realtime", "--busy-poll"], "spins"),
         ("das_emulator", ["--realtime", "100"], "from 1 to 99"),
     ],

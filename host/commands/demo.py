@@ -11,7 +11,13 @@ import sys
 
 from host.cli import CliError
 from host.commands.common import add_secret_argument, secret_from_args
-from host.commands.run import add_run_arguments, connect_from_args, report, run_device
+from host.commands.run import (
+    add_run_arguments,
+    check_realtime_request,
+    connect_from_args,
+    report,
+    run_device,
+)
 from host.testing import EmulatorProcess, EmulatorStartError
 from runtime.aio import run as run_async
 
@@ -56,6 +62,7 @@ def run(args: argparse.Namespace) -> int:
         args.profile,
         "--quiet",
     ]
+    check_realtime_request(args)  # before the box starts
     if args.realtime is not None:  # the box is the other half of the loop: it runs so too
         emulator_args += ["--realtime", str(args.realtime)]
     if secret_from_args(args) is not None:  # a bad file is refused here, before the box starts

@@ -174,20 +174,26 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
     )
 
 
+def check_realtime_request(args: argparse.Namespace) -> None:
+    """``--realtime``: not with the spinning driver, and only where the system allows it."""
+    realtime = getattr(args, "realtime", None)
+    if realtime is None:
+        return
+    if getattr(args, "driver", None) == "busy-poll":
+        raise CliError(
+            "--realtime is not for --driver busy-poll: it spins, and at real-time priority "
+            "it would take its core from everything else"
+        )
+    check_realtime_allowed(realtime, "--realtime")
+
+
 def connect_from_args(args: argparse.Namespace, das: str | None = None) -> HapticDevice:
     """The ``HapticDevice`` the arguments describe (not opened yet)."""
     parse_das(args.das if das is None else das)  # the --das wording for a bad address
     if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
         raise CliError("--duration must be a positive number of seconds")
     check_rate(args.rate, "--rate")  # refused before any connection
-    realtime = getattr(args, "realtime", None)
-    if realtime is not None:  # so is a real-time priority the system would refuse
-        if getattr(args, "driver", None) == "busy-poll":
-            raise CliError(
-                "--realtime is not for --driver busy-poll: it spins, and at real-time priority "
-                "it would take its core from everything else"
-            )
-        check_realtime_allowed(realtime, "--realtime")
+    check_realtime_request(args)  # so is a real-time priority the system would refuse
     if args.torque_limit is not None and not (
         math.isfinite(args.torque_limit) and args.torque_limit > 0
     ):
