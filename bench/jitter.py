@@ -31,7 +31,9 @@ import argparse
 import json
 import math
 import os
+import socket
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -122,7 +124,8 @@ def default_schedulings() -> str:
     return "normal,realtime"
 
 
-def _set_fifo(pid: int, priority: int | None) -> None:
+def _process_at(pid: int, priority: int | None) -> None:
+    """Process ``pid`` (a single-threaded one: the echo server) at SCHED_FIFO ``priority``."""
     if priority is not None:
         os.sched_setscheduler(pid, os.SCHED_FIFO, os.sched_param(priority))
 
@@ -131,9 +134,6 @@ def bare_periods(port: int, rate_hz: float, duration_s: float) -> tuple[np.ndarr
     """A plain loop at ``rate_hz`` for ``duration_s``: one blocking UDP round trip with the
     echo server on ``port`` per period, paced by ``Pacer`` as the host's fixed-rate servo is.
     Returns (the signed period errors in s, overruns, replies lost)."""
-    import socket
-    import time
-
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     sock.connect(("127.0.0.1", port))
     sock.settimeout(0.1)
@@ -173,7 +173,7 @@ def run_bare(scheduling: str, rate_hz: float, duration_s: float, over_ms: float)
 
     priority = priority_of(scheduling)
     with EchoServer("udp", False, 16, 8) as server:
-        _set_fifo(server.proc.pid, priority)
+        _process_at(server.proc.pid, priority)
         with realtime_priority(priority, "--scheduling realtime"):
             errors_s, overruns, lost = bare_periods(server.port, rate_hz, duration_s)
     errors_us = errors_s * 1e6

@@ -53,9 +53,13 @@ def check_realtime_priority(priority: object, what: str = "realtime_priority") -
     return priority
 
 
-def _set_fifo(priority: int, what: str) -> None:
-    if not hasattr(os, "sched_setscheduler") or not hasattr(os, "SCHED_FIFO"):
+def _require_fifo(what: str) -> None:
+    if not all(hasattr(os, name) for name in ("sched_setscheduler", "sched_getscheduler")):
         raise RealtimeError(f"{what}: this platform has no SCHED_FIFO (Linux has)")
+
+
+def _set_fifo(priority: int, what: str) -> None:
+    _require_fifo(what)
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(priority))
     except PermissionError:
@@ -95,6 +99,7 @@ def realtime_priority(priority: int | None, what: str = "realtime_priority") -> 
     if priority is None:
         yield
         return
+    _require_fifo(what)
     policy, param = os.sched_getscheduler(0), os.sched_getparam(0)
     _set_fifo(priority, what)
     try:

@@ -193,3 +193,9 @@ def test_the_jitter_benchmark_gives_the_bare_baseline_and_both_policies():
     for row in rows:
         assert row["cycles"] > 100, row
         assert row["periods_over"] >= 0 and row["period_error_max_us"] >= 0.0
+
+
+def test_a_platform_without_sched_fifo_is_told_so(monkeypatch):
+    monkeypatch.delattr(os, "sched_setscheduler")
+    with pytest.raises(RealtimeError, match="no SCHED_FIFO"), realtime_priority(10):
+        pass
