@@ -10,10 +10,10 @@ sends the stopping commands. ``DataLink`` is the ``asyncio`` driver (``host.driv
 Timers: loop timers have a millisecond grain (uvloop rounds to whole milliseconds), far
 coarser than the resend timeout the core learns over UDP (0.1-0.3 ms on a local link). So over
 UDP the resend deadline is kept by a kernel timer (``runtime.ktimer``, Linux's timerfd on the
-loop); where there is no timerfd, and over TCP, by a loop timer, which resends at the earliest
-``TIMER_GRAIN_S`` after the command left. Either is armed when a command leaves with none
-armed before its deadline, and re-armed, to the deadline of the command then in flight, when
-it fires early: one timer per timeout, not per cycle. The busy-poll
+loop), moved to each new command's deadline when it leaves (one system call per cycle; it
+fires only when a reply is late). Where there is no timerfd, and over TCP, it is a loop timer
+armed when a command leaves and re-armed when it fires early (one timer per timeout, not per
+cycle), which resends at the earliest ``TIMER_GRAIN_S`` after the command left. The busy-poll
 driver reads the clock while it spins and resends on the core's own deadline.
 
 A fixed-rate run (``core.pacer``) holds each command until its deadline: the datagram's
@@ -180,20 +180,17 @@ class DataLink:
             self._arm(core)
 
     def _arm(self, core: LockStepCore) -> None:
-        """Make sure a timer fires by the core's resend deadline. A timer already armed for an
-        earlier time is left alone: when it fires, ``_on_timer`` finds the deadline still
-        ahead and arms it again, at the deadline then (each command's deadline is later than
-        the last one's while the timeout holds, so the timer is set once per timeout, not once
-        per cycle: setting a kernel timer took 6.7 us a cycle in the live loop here, a tenth
-        of its period). The kernel timer where there is one, else a loop timer."""
+        """Make sure a timer fires by the core's resend deadline: the kernel timer, moved to
+        each new deadline, where there is one; else a loop timer."""
         due = core.deadline
-        if due == INF or due >= self._timer_at:
-            return  # nothing in flight, or an earlier timer is armed: it re-arms when it fires
         ktimer = self._ktimer
         if ktimer is not None:
-            ktimer.arm(due)
-            self._timer_at = due
+            if due != INF and due != self._timer_at:
+                ktimer.arm(due)
+                self._timer_at = due
             return
+        if due == INF or due >= self._timer_at:
+            return  # nothing in flight, or an earlier timer is armed: it re-arms when it fires
         if self._timer is not None:
             self._timer.cancel()
         now = clock()
