@@ -176,7 +176,7 @@ def closed_loop(
 
 
 def run_loop(
-    emu: EmulatorProcess,
+    emu: EmulatorProcess | None,
     transport: str,
     driver: str,
     rx: int,
@@ -185,13 +185,19 @@ def run_loop(
     *,
     device: str = "spbs",
     scene: object = "wall",
+    das: str | None = None,
 ) -> host.RunResult:
-    """One closed-loop run of ``device`` over ``scene``, through the public API."""
+    """One closed-loop run of ``device`` over ``scene``, through the public API: against the
+    emulator ``emu``, or (``emu`` None) against the box without a management channel at
+    ``das`` (``raw=True``)."""
+    if emu is not None:
+        where = {"das": emu.das, "mgmt_port": emu.mgmt_port}
+    else:
+        where = {"das": das, "raw": True, "check_device": False}
 
     async def go() -> host.RunResult:
         async with host.connect(
-            emu.das,
-            mgmt_port=emu.mgmt_port,
+            **where,
             device=device,
             transport=transport,
             driver=driver,
@@ -226,15 +232,10 @@ def host_alone(
     model, scene, _, _ = CASES[device]
     box_cpu = None if placement is None else placement.box
     with EchoServer(transport, False, tx, rx, box_cpu) as server:
-
-        async def go() -> host.RunResult:
-            async with host.connect(
-                f"127.0.0.1:{server.port}", device=model, transport=transport, driver=driver,
-                rx_bytes=rx, tx_bytes=tx, raw=True, check_device=False, connect_timeout_s=2.0,
-            ) as dev:  # fmt: skip
-                return await dev.run(scene, duration_s=duration_s, stability="warn")
-
-        result = run_async(go())
+        result = run_loop(
+            None, transport, driver, rx, tx, duration_s, device=model, scene=scene,
+            das=f"127.0.0.1:{server.port}",
+        )  # fmt: skip
     if not result.ok:
         raise HapticError(f"the host against the raw echo server: {result.error}")
     return result.rate_hz

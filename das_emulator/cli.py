@@ -50,7 +50,7 @@ from protocol.management import (
 from runtime.aio import loop_name, run
 from runtime.exits import exit_status
 from runtime.options import add_packet_size_arguments, add_realtime_argument
-from runtime.realtime import set_process_realtime
+from runtime.realtime import set_process_realtime, spinning_refusal
 from runtime.secrets import read_secret_file
 
 #: the watchdog timeouts the box accepts, in ms (the same bounds as a configure request)
@@ -362,10 +362,7 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     if args.mgmt_port is not None and args.mgmt_port == args.port != 0:
         parser.error("--mgmt-port must differ from --port")
     if args.realtime is not None and args.busy_poll:
-        parser.error(
-            "--realtime is not for --busy-poll: its thread spins, and at real-time priority "
-            "it would take its core from everything else"
-        )
+        parser.error(str(spinning_refusal("--realtime", "--busy-poll")))
     return args
 
 

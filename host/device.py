@@ -46,11 +46,11 @@ from protocol.errors import (
 from protocol.layouts import CONTROL_BASE_SIZE, SAMPLE_BASE_SIZE, control_layout, sample_layout
 from protocol.management import MODE_LOCKSTEP, HelloReply, Status, normalise_secret
 from runtime.realtime import (
-    RealtimeError,
     check_realtime_allowed,
     check_realtime_priority,
     quiet_gc,
     realtime_priority,
+    spinning_refusal,
 )
 
 #: cycles run with zero force before the stability guard judges the scene at the measured rate
@@ -449,11 +449,7 @@ class HapticDevice:
         rate_hz = check_rate(rate_hz)
         realtime = check_realtime_priority(realtime_priority)
         if realtime is not None and getattr(self._driver, "spins", False):
-            raise RealtimeError(
-                f"realtime_priority: the {self.driver_name} driver spins on its socket; at "
-                "real-time priority it would take its core from everything else: use the "
-                "asyncio driver"
-            )
+            raise spinning_refusal("realtime_priority", f"the {self.driver_name} driver")
         check_realtime_allowed(realtime)
         from host.control.teleop import check_controller, make_law
 

@@ -73,6 +73,15 @@ def _set_fifo(priority: int, what: str) -> None:
         ) from None
 
 
+def spinning_refusal(what: str, spinner: str) -> RealtimeError:
+    """The one refusal of real-time priority for code that spins (``spinner``: which): a
+    SCHED_FIFO thread that never sleeps would take its core from everything else."""
+    return RealtimeError(
+        f"{what} is not for {spinner}: it spins, and at real-time priority it would take its "
+        "core from everything else"
+    )
+
+
 def check_realtime_allowed(priority: int | None, what: str = "realtime_priority") -> None:
     """RealtimeError now, before any connection, if the calling thread could not take
     ``priority`` (it is taken and given back at once)."""

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import argparse
 import os
+import re
 import subprocess
 import sys
 from pathlib import Path
@@ -192,10 +193,15 @@ def test_help_texts_cite_nothing_a_user_does_not_have():
             cwd=REPO, capture_output=True, text=True, timeout=60,
         )  # fmt: skip
         texts.append(proc.stdout)
+    cited = set()
     for text in texts:
-        lowered = text.lower()
-        for banned in ("issue", "performance.md", "../shared", "seed 0", "seed-0", "the seed"):
-            assert banned not in lowered, (banned, text)
+        assert "../" not in text, text  # no path outside the repository
+        # argparse wraps long lines: join a path split at a hyphen or a slash again
+        joined = re.sub(r"([-/])\n\s*", r"\1", text)
+        cited.update(re.findall(r"[\w./-]+\.(?:md|toml|py|csv)\b", joined))
+    assert cited  # the help texts do cite files (docs, modules): each one must ship
+    missing = [f for f in sorted(cited) if not any((REPO / d / f).exists() for d in ("", "docs"))]
+    assert not missing, missing
 
 
 @pytest.mark.skipif(os.geteuid() != 0, reason="only root can raise a priority it inherited")

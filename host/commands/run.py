@@ -24,13 +24,13 @@ from host.commands.common import (
 )
 from host.control.teleop import CONTROLLERS, DEFAULT_CONTROLLER, check_law
 from host.device import HapticDevice
-from host.drivers import available_drivers
+from host.drivers import available_drivers, driver_factory
 from host.pacing import check_rate
 from host.results import RunResult
 from host.web import DEFAULT_WEB_PORT, WEB_HOST
 from runtime.aio import run as run_async
 from runtime.options import add_packet_size_arguments, add_realtime_argument
-from runtime.realtime import check_realtime_allowed
+from runtime.realtime import check_realtime_allowed, spinning_refusal
 from runtime.recording import check_recording_path
 
 HELP = "run the haptic loop against a box (real or emulated)"
@@ -179,11 +179,9 @@ def check_realtime_request(args: argparse.Namespace) -> None:
     realtime = getattr(args, "realtime", None)
     if realtime is None:
         return
-    if getattr(args, "driver", None) == "busy-poll":
-        raise CliError(
-            "--realtime is not for --driver busy-poll: it spins, and at real-time priority "
-            "it would take its core from everything else"
-        )
+    driver = getattr(args, "driver", "asyncio")
+    if getattr(driver_factory(driver), "spins", False):  # the rule HapticDevice.run applies
+        raise spinning_refusal("--realtime", f"--driver {driver}")
     check_realtime_allowed(realtime, "--realtime")
 
 
