@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from devices.capabilities import Capabilities
 from protocol.counts import unwrap_int16
 from protocol.errors import ConfigurationError
 
@@ -177,7 +178,8 @@ class DeviceModel(ABC):
     #: dimension of the tip vector (2 for planar devices, 3 otherwise)
     task_dim: int = 0
     #: how many leading tip components are a position in metres (the scene's dimension);
-    #: None means all of them (the twin pantograph's third component is a rotation)
+    #: None means all of them (the twin pantograph's third component is a rotation). Read
+    #: ``scene_dim``, which resolves None.
     position_dim: int | None = None
     #: condition number above which a force is faded out, and above which it is refused
     condition_fade_start: float = 50.0
@@ -211,6 +213,20 @@ class DeviceModel(ABC):
             k / a.amplifier_gain_a_per_v
             for k, a in zip(self._amps_per_effort, self.actuators, strict=True)
         )
+
+    @property
+    def scene_dim(self) -> int:
+        """The dimension a scene for this device has: the leading tip components that are a
+        position in metres (``position_dim``, or all of ``task_dim``)."""
+        return self.position_dim or self.task_dim
+
+    @property
+    def capabilities(self) -> Capabilities:
+        """The optional capabilities (observer, gravity model, link drawing), checked once."""
+        caps = self.__dict__.get("_capabilities")
+        if caps is None:
+            caps = self.__dict__["_capabilities"] = Capabilities.of(self)
+        return caps
 
     # ---- counts <-> joints (one boundary) -------------------------------------------------
 

@@ -4,7 +4,9 @@ on Windows, where the default loop runs the same code), and a runner that owns t
 from __future__ import annotations
 
 import asyncio
-from collections.abc import Callable, Coroutine
+import contextlib
+import signal
+from collections.abc import Callable, Coroutine, Iterator
 from typing import Any, TypeVar
 
 T = TypeVar("T")
@@ -31,3 +33,22 @@ def run(main: Coroutine[Any, Any, T], *, use_uvloop: bool = True) -> T:
     """Run a coroutine to completion on a fresh loop (uvloop when available)."""
     with asyncio.Runner(loop_factory=loop_factory(use_uvloop)) as runner:
         return runner.run(main)
+
+
+@contextlib.contextmanager
+def stop_on_signals(stop: Callable[[], object], *, enabled: bool = True) -> Iterator[None]:
+    """While the block runs, SIGINT and SIGTERM call ``stop`` (``asyncio.Event.set``, say) on
+    the running loop instead of raising; the handlers are removed on leaving. Where the loop
+    cannot take signal handlers (not the main thread, Windows) nothing is installed."""
+    loop = asyncio.get_running_loop()
+    installed: list[int] = []
+    if enabled:
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
+                loop.add_signal_handler(sig, stop)
+                installed.append(sig)
+    try:
+        yield
+    finally:
+        for sig in installed:
+            loop.remove_signal_handler(sig)

@@ -5,8 +5,34 @@ once."""
 from __future__ import annotations
 
 import argparse
+from typing import Any, Literal
 
+from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_BASE_SIZE, CONTROL_SIZES, SAMPLE_BASE_SIZE, SAMPLE_SIZES
+
+#: the data port's transports: datagrams, or a stream of fixed-size frames
+Transport = Literal["udp", "tcp"]
+TRANSPORTS: tuple[Transport, ...] = ("udp", "tcp")
+MAX_PORT = 65535
+
+
+def check_transport(value: Any, what: str = "transport") -> Transport:
+    """``value`` if it is "udp" or "tcp"; a ConfigurationError naming ``what`` otherwise."""
+    if value not in TRANSPORTS:
+        raise ConfigurationError(f"{what} must be udp or tcp, got {value!r}")
+    return value
+
+
+def check_port(number: Any, what: str, *, allow_zero: bool = False) -> int:
+    """A port number (1..65535; 0 too with ``allow_zero``: any free one, for a server), or a
+    ConfigurationError naming ``what``."""
+    low = 0 if allow_zero else 1
+    if isinstance(number, bool) or not isinstance(number, int) or not low <= number <= MAX_PORT:
+        tail = "; 0 picks a free one" if allow_zero else ""
+        raise ConfigurationError(
+            f"{what} {number!r} is not a port number ({low}..{MAX_PORT}{tail})"
+        )
+    return number
 
 
 def add_packet_size_arguments(parser: argparse.ArgumentParser, *, rx_help: str, tx_help: str):
