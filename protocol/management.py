@@ -10,8 +10,14 @@ Conversation. The host sends ``hello`` first; the box answers ``hello_reply`` or
 with ``VERSION_MISMATCH`` (see ``check_version``). Every other request is answered by exactly
 one response with the same ``id``: its reply type, or ``error`` with an ``ErrorCode``.
 
-Every message is a frozen, slotted dataclass checked when built; ``docs/protocol.md`` lists
-them all, and the test suite checks that list against ``MESSAGE_TYPES``.
+Every message is a frozen ``msgspec.Struct`` of the one schema layer (``protocol.schema``):
+its fields are typed and bounded there (``Meta``), unknown fields are refused, and the same
+checks run when a message is decoded (msgpack decodes the body, msgspec checks the values,
+worded as ``protocol.schema.convert`` words them) and when it is built in code; a bad one is
+``LocalProtocolError`` (``BAD_VALUE``) naming the field, the problem and the value
+(``decode_body`` answers it as ``RemoteProtocolError`` with the request's id).
+``docs/protocol.md`` lists them all, and the test suite checks that list against
+``MESSAGE_TYPES``.
 
 Authenticated ownership. A box with a shared secret sends a fresh random ``nonce`` in every
 ``hello_reply``; a ``claim`` must then carry ``mac``, ``claim_mac(secret, nonce)``: the
@@ -23,15 +29,17 @@ from __future__ import annotations
 
 import hashlib
 import hmac
-import math
+import re
 import secrets
 import stat
-import types
+import threading
 import typing
-from dataclasses import dataclass, field, fields
-from typing import Any, ClassVar
+from dataclasses import dataclass
+from typing import Annotated, Any, ClassVar, Literal, Self
 
 import msgpack
+import msgspec
+from msgspec import Meta
 
 from protocol.codes import ErrorCode, FaultCode
 from protocol.errors import (
@@ -43,12 +51,12 @@ from protocol.errors import (
 )
 from protocol.framing import LengthPrefixedReassembler, frame_body
 from protocol.layouts import (
-    CHANNELS,
     CONTROL_BASE_SIZE,
     CONTROL_SIZES,
     SAMPLE_BASE_SIZE,
     SAMPLE_SIZES,
 )
+from protocol.schema import Finite, Port, Positive, Strict, describe, invalid, shown
 
 #: (major, minor); peers are compatible when the majors are equal
 PROTOCOL_VERSION: tuple[int, int] = (1, 1)
@@ -169,149 +177,151 @@ def _is_nonce(value: object) -> bool:
     return isinstance(value, str) and len(value) == 2 * NONCE_BYTES and set(value) <= _HEX
 
 
-# ---- validation helpers --------------------------------------------------------------------
+# ---- the schema of the messages (protocol.schema) ------------------------------------------
+
+#: a real-time mode
+Mode = Literal["lockstep", "stream"]
+#: a stream rate a configure may ask for, Hz
+StreamRate = Annotated[float, Meta(gt=0.0, le=MAX_STREAM_RATE_HZ)]
+#: one current limit per channel (``protocol.layouts.CHANNELS`` of them), A
+CurrentLimits = tuple[Positive, Positive, Positive, Positive]
+
+_SAMPLE_SIZES = frozenset(SAMPLE_SIZES)
+_CONTROL_SIZES = frozenset(CONTROL_SIZES)
+_FAULT_CODES = frozenset(int(c) for c in FaultCode)
+_ERROR_CODES = frozenset(int(c) for c in ErrorCode)
 
 
-def _bad(msg: str) -> LocalProtocolError:
-    return LocalProtocolError(msg, ErrorCode.BAD_VALUE)
+def _bad(message: str) -> LocalProtocolError:
+    """A value that breaks its message's schema (``BAD_VALUE``); a key name from the peer
+    that msgspec quotes as sent is shown with its control characters escaped."""
+    if not message.isprintable():
+        message = "".join(
+            c if c.isprintable() else c.encode("unicode_escape").decode("ascii") for c in message
+        )
+    return LocalProtocolError(message, ErrorCode.BAD_VALUE)
 
 
-def _finite(name: str, x: float) -> None:
-    if not math.isfinite(x):
-        raise _bad(f"{name} must be finite, got {x!r}")
+class _Reading(threading.local):
+    """Whether this thread is inside ``_Wire._read``: msgspec is building the value and has
+    checked its fields, so ``__post_init__`` adds only the checks msgspec cannot state."""
+
+    active = False
 
 
-def _check_type(name: str, value: Any, hint: Any) -> Any:
-    """Check (and normalise lists to tuples) one field against its type hint."""
-    origin = typing.get_origin(hint)
-    if origin in (typing.Union, types.UnionType):
-        arms = [a for a in typing.get_args(hint) if a is not type(None)]
-        if value is None and len(arms) < len(typing.get_args(hint)):
-            return None
-        errors = []
-        for arm in arms:
-            try:
-                return _check_type(name, value, arm)
-            except LocalProtocolError as exc:
-                errors.append(exc)
-        raise errors[0] if len(errors) == 1 else _bad(f"field {name!r}: {value!r} is not {hint}")
-    if origin is tuple:
-        if not isinstance(value, list | tuple):
-            raise _bad(f"field {name!r} must be an array, got {type(value).__name__}")
-        args = typing.get_args(hint)
-        if len(args) == 2 and args[1] is Ellipsis:
-            return tuple(_check_type(f"{name}[]", v, args[0]) for v in value)
-        if len(value) != len(args):
-            raise _bad(f"field {name!r} must have {len(args)} items, got {len(value)}")
-        return tuple(_check_type(f"{name}[]", v, a) for v, a in zip(value, args, strict=True))
-    if origin is dict:
-        key_t, val_t = typing.get_args(hint)
-        if not isinstance(value, dict):
-            raise _bad(f"field {name!r} must be a map, got {type(value).__name__}")
-        return {
-            _check_type(f"{name} key", k, key_t): _check_type(f"{name}[{k!r}]", v, val_t)
-            for k, v in value.items()
-        }
-    if hint is float:
-        if isinstance(value, bool) or not isinstance(value, int | float):
-            raise _bad(f"field {name!r} must be a number, got {type(value).__name__}")
-        return float(value)
-    if hint is int:
-        if isinstance(value, bool) or not isinstance(value, int):
-            raise _bad(f"field {name!r} must be an integer, got {type(value).__name__}")
-        return value
-    if hint in (str, bool):
-        if not isinstance(value, hint):
-            raise _bad(f"field {name!r} must be {hint.__name__}, got {type(value).__name__}")
-        return value
-    if isinstance(hint, type) and issubclass(hint, _Struct):
-        if isinstance(value, hint):
-            return value
-        if not isinstance(value, dict):
-            raise _bad(f"field {name!r} must be a map, got {type(value).__name__}")
-        return hint.from_wire(value)
-    raise TypeError(f"unsupported field type {hint!r}")  # a bug in a message definition
+_reading = _Reading()
 
 
-class _Struct:
-    """Mixin: a frozen dataclass that converts to and from plain msgpack values."""
+class _Wire(Strict, kw_only=False):
+    """A value of the management channel: a frozen ``msgspec.Struct`` (unknown keys refused)
+    whose fields are checked by ``protocol.schema.convert`` both when it is decoded
+    (``from_wire``) and when it is built in code, with the same messages."""
 
-    __slots__ = ()
+    #: the message name on the wire ("" for a value inside a message)
+    TYPE: ClassVar[str] = ""
 
-    @classmethod
-    def _hints(cls) -> dict[str, Any]:
-        cache = cls.__dict__.get("_hint_cache")
-        if cache is None:
-            cache = typing.get_type_hints(cls)
-            type.__setattr__(cls, "_hint_cache", cache)
-        return cache
+    def __post_init__(self) -> None:
+        if _reading.active:
+            self._check()
+        else:  # built in code: the same schema checks its fields (and calls _check)
+            type(self)._read(msgspec.structs.asdict(self), self.TYPE or type(self).__name__.lower())
+
+    def _check(self) -> None:
+        """The checks msgspec cannot state (a code that must be known, a size from a list):
+        raise ``protocol.schema.invalid(field, problem)``."""
 
     def to_wire(self) -> dict[str, Any]:
-        out = {}
-        for f in fields(self):  # type: ignore[arg-type]
-            v = getattr(self, f.name)
-            if isinstance(v, _Struct):
-                v = v.to_wire()
-            elif isinstance(v, tuple):
-                v = list(v)
-            out[f.name] = v
-        return out
+        """The fields as plain msgpack values (nested values as maps, enums as integers)."""
+        plain: dict[str, Any] = msgspec.to_builtins(self)
+        return plain
 
     @classmethod
-    def from_wire(cls, data: dict[str, Any]):
-        hints = cls._hints()
-        known = {f.name for f in fields(cls)}  # type: ignore[arg-type]
-        unknown = set(data) - known
-        if unknown:
-            raise _bad(f"{cls.__name__}: unknown fields {sorted(unknown)}")
-        kwargs = {}
-        for f in fields(cls):  # type: ignore[arg-type]
-            if f.name in data:
-                kwargs[f.name] = _check_type(f.name, data[f.name], hints[f.name])
+    def from_wire(cls, data: dict[str, Any]) -> Self:
+        """The message from its decoded fields; ``LocalProtocolError`` (``BAD_VALUE``)
+        naming the field, the problem and the value otherwise."""
+        return cls._read(data, "")
+
+    @classmethod
+    def _read(cls, data: dict[str, Any], where: str) -> Self:
+        outer = _reading.active
+        _reading.active = True
         try:
-            return cls(**kwargs)
-        except TypeError as exc:
-            raise _bad(f"{cls.__name__}: {exc}") from None
+            return msgspec.convert(data, cls)
+        except msgspec.ValidationError as exc:  # worded as protocol.schema.convert words it
+            path, problem = _map_entry(exc, data, cls) or describe(exc, data, cls)
+            body = f"{path} {problem}" if path else problem
+            raise _bad(f"{where}: {body}" if where else body) from None
+        finally:
+            _reading.active = outer
 
 
-@dataclass(frozen=True, slots=True)
-class Fault(_Struct):
+#: where msgspec reports a bad key or value in a map field: without the key
+_ENTRY_AT = re.compile(
+    r"^(?P<what>.*) - at (?:`key` in `\$\.(?P<key_of>\w+)`|`\$\.(?P<value_of>\w+)\[\.\.\.\]`)$",
+    re.S,
+)
+
+
+def _map_entry(
+    exc: msgspec.ValidationError, data: dict[str, Any], cls: type
+) -> tuple[str, str] | None:
+    """(key path, problem) for a bad key or value in a map field (``status_reply.counters``),
+    which msgspec reports without naming the key (``$.counters[...]``); None for anything
+    else."""
+    m = _ENTRY_AT.match(str(exc))
+    name = (m["key_of"] or m["value_of"]) if m else ""
+    entries = data.get(name) if m else None
+    if m is None or not isinstance(entries, dict):
+        return None
+    key_type, value_type = typing.get_args(typing.get_type_hints(cls)[name])
+    problem = msgspec.ValidationError(m["what"])
+    for key, value in entries.items():
+        if m["key_of"] and not _converts(key, key_type):
+            return f"{name} key", describe(problem, key)[1]
+        if m["value_of"] and not _converts(value, value_type):
+            return f"{name}[{shown(key)}]", describe(problem, value)[1]
+    return None
+
+
+def _converts(value: Any, tp: Any) -> bool:
+    try:
+        msgspec.convert(value, tp)
+    except msgspec.ValidationError:
+        return False
+    return True
+
+
+class Fault(_Wire):
     """A latched fault: why the outputs went to zero, and when (box uptime, s)."""
 
     code: int
     cause: str
     at_s: float = 0.0
 
-    def __post_init__(self) -> None:
-        try:
-            FaultCode(self.code)
-        except ValueError:
-            raise _bad(f"unknown fault code {self.code}") from None
+    def _check(self) -> None:
+        if self.code not in _FAULT_CODES:
+            raise invalid("code", f"is not a known fault code, got {shown(self.code)}")
 
     @property
     def fault_code(self) -> FaultCode:
         return FaultCode(self.code)
 
 
-class Message(_Struct):
+class Message(_Wire):
     """Base of every management message."""
-
-    __slots__ = ()
-    TYPE: ClassVar[str] = ""
 
 
 class Request(Message):
-    __slots__ = ()
+    """A message the host sends."""
 
 
 class Response(Message):
-    __slots__ = ()
+    """A message the box sends."""
 
 
 # ---- requests ------------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
 class Hello(Request):
     """Opens the conversation; the box checks the version (``check_version``)."""
 
@@ -320,70 +330,59 @@ class Hello(Request):
     client: str = "host"
 
 
-@dataclass(frozen=True, slots=True)
 class Configure(Request):
     """Changes the real-time settings; a field left ``None`` keeps its value. Needs ownership.
 
     ``rx_bytes`` is the sample size the host receives, ``tx_bytes`` the command size it sends
     (``SAMPLE_SIZES`` / ``CONTROL_SIZES``); ``mode`` is "lockstep" or "stream";
-    ``current_limit_a`` is one limit per channel (A, > 0), at most the amplifier's rating.
+    ``stream_rate_hz`` in (0, ``MAX_STREAM_RATE_HZ``]; ``watchdog_timeout_s`` in
+    [``MIN_WATCHDOG_TIMEOUT_S``, ``MAX_WATCHDOG_TIMEOUT_S``]; ``current_limit_a`` is one
+    limit per channel (A, > 0), at most the amplifier's rating (the box checks that).
     """
 
     TYPE: ClassVar[str] = "configure"
     rx_bytes: int | None = None
     tx_bytes: int | None = None
-    mode: str | None = None
-    stream_rate_hz: float | None = None
-    watchdog_timeout_s: float | None = None
-    current_limit_a: tuple[float, ...] | None = None
+    mode: Mode | None = None
+    stream_rate_hz: StreamRate | None = None
+    watchdog_timeout_s: Finite | None = None
+    current_limit_a: CurrentLimits | None = None
 
-    def __post_init__(self) -> None:
-        if self.rx_bytes is not None and self.rx_bytes not in SAMPLE_SIZES:
-            raise _bad(f"rx_bytes {self.rx_bytes} is not a sample size (even, 8..64)")
-        if self.tx_bytes is not None and self.tx_bytes not in CONTROL_SIZES:
-            raise _bad(f"tx_bytes {self.tx_bytes} is not a control size (even, 16..64)")
-        if self.mode is not None and self.mode not in MODES:
-            raise _bad(f"mode {self.mode!r} is not one of {', '.join(MODES)}")
-        if self.stream_rate_hz is not None:
-            _finite("stream_rate_hz", self.stream_rate_hz)
-            if not 0 < self.stream_rate_hz <= MAX_STREAM_RATE_HZ:
-                raise _bad(f"stream_rate_hz must be in (0, {MAX_STREAM_RATE_HZ:g}]")
-        if self.watchdog_timeout_s is not None:
-            _finite("watchdog_timeout_s", self.watchdog_timeout_s)
-            if not MIN_WATCHDOG_TIMEOUT_S <= self.watchdog_timeout_s <= MAX_WATCHDOG_TIMEOUT_S:
-                raise _bad(
-                    f"watchdog_timeout_s must be in [{MIN_WATCHDOG_TIMEOUT_S:g}, "
-                    f"{MAX_WATCHDOG_TIMEOUT_S:g}] s (the watchdog cannot be switched off)"
-                )
-        if self.current_limit_a is not None:
-            if len(self.current_limit_a) != CHANNELS:
-                raise _bad(f"current_limit_a needs {CHANNELS} values")
-            for x in self.current_limit_a:
-                _finite("current_limit_a", x)
-                if x <= 0:
-                    raise _bad(f"current limits must be positive, got {x}")
+    def _check(self) -> None:
+        if self.rx_bytes is not None and self.rx_bytes not in _SAMPLE_SIZES:
+            raise invalid(
+                "rx_bytes",
+                f"must be a sample size (even, {SAMPLE_SIZES[0]}..{SAMPLE_SIZES[-1]}), "
+                f"got {shown(self.rx_bytes)}",
+            )
+        if self.tx_bytes is not None and self.tx_bytes not in _CONTROL_SIZES:
+            raise invalid(
+                "tx_bytes",
+                f"must be a control size (even, {CONTROL_SIZES[0]}..{CONTROL_SIZES[-1]}), "
+                f"got {shown(self.tx_bytes)}",
+            )
+        timeout = self.watchdog_timeout_s
+        if timeout is not None and not MIN_WATCHDOG_TIMEOUT_S <= timeout <= MAX_WATCHDOG_TIMEOUT_S:
+            raise invalid(
+                "watchdog_timeout_s",
+                f"must be in [{MIN_WATCHDOG_TIMEOUT_S:g}, {MAX_WATCHDOG_TIMEOUT_S:g}] s (the "
+                f"watchdog cannot be switched off), got {shown(timeout)}",
+            )
 
 
-@dataclass(frozen=True, slots=True)
 class Claim(Request):
     """Become the box's owner (the only host whose commands it obeys). ``data_port`` is the
     local port of the host's data socket: only packets from that port (at the management
     connection's address) are then obeyed. Without it, the first data sender after the claim
     is bound as the owner's data endpoint. ``mac``: ``claim_mac(secret, nonce)`` for a box
-    whose ``hello_reply`` carried a nonce (a box without a secret ignores it)."""
+    whose ``hello_reply`` carried a nonce (a box without a secret ignores it); any text is
+    passed on, for the box to judge."""
 
     TYPE: ClassVar[str] = "claim"
-    data_port: int | None = None
+    data_port: Port | None = None
     mac: str | None = None
 
-    def __post_init__(self) -> None:
-        if self.data_port is not None and not 0 < self.data_port < 65536:
-            raise _bad(f"data_port {self.data_port} is not a port number")
-        if self.mac is not None and not isinstance(self.mac, str):
-            raise _bad(f"mac must be a string or nil, got {type(self.mac).__name__}")
 
-
-@dataclass(frozen=True, slots=True)
 class Release(Request):
     """Stop owning the box; its outputs go to zero and it returns to its start-up settings
     (packet sizes, mode, stream rate, watchdog timeout, current limits), as it also does when
@@ -392,28 +391,24 @@ class Release(Request):
     TYPE: ClassVar[str] = "release"
 
 
-@dataclass(frozen=True, slots=True)
 class ResetCounters(Request):
     """Zero the four encoder counters (the board's push-button). Needs ownership."""
 
     TYPE: ClassVar[str] = "reset_counters"
 
 
-@dataclass(frozen=True, slots=True)
 class ReadAdc(Request):
     """Read every MAX1203 channel now."""
 
     TYPE: ClassVar[str] = "read_adc"
 
 
-@dataclass(frozen=True, slots=True)
 class GetStatus(Request):
     """Fault state, currents, packet counters, uptime."""
 
     TYPE: ClassVar[str] = "status"
 
 
-@dataclass(frozen=True, slots=True)
 class ClearFault(Request):
     """Leave a latched fault; refused (CANNOT_CLEAR) while the last command is not zero, so
     that leaving a fault never makes a torque step. Needs ownership."""
@@ -421,7 +416,6 @@ class ClearFault(Request):
     TYPE: ClassVar[str] = "clear_fault"
 
 
-@dataclass(frozen=True, slots=True)
 class Stop(Request):
     """Zero every output now and latch STOP_REQUESTED."""
 
@@ -431,7 +425,6 @@ class Stop(Request):
 # ---- responses -----------------------------------------------------------------------------
 
 
-@dataclass(frozen=True, slots=True)
 class HelloReply(Response):
     """The box's answer to a compatible hello. ``device`` names the device the box drives
     (the ``name`` of its parameter table, e.g. "spbs"), or is None for a box that does not
@@ -447,14 +440,14 @@ class HelloReply(Response):
     device: str | None = None
     nonce: str | None = None
 
-    def __post_init__(self) -> None:
-        if self.device is not None and not isinstance(self.device, str):
-            raise _bad(f"device must be a string or nil, got {type(self.device).__name__}")
+    def _check(self) -> None:
         if self.nonce is not None and not _is_nonce(self.nonce):
-            raise _bad(f"nonce must be nil or {2 * NONCE_BYTES} lowercase hex digits")
+            raise invalid(
+                "nonce",
+                f"must be nil or {2 * NONCE_BYTES} lowercase hex digits, got {shown(self.nonce)}",
+            )
 
 
-@dataclass(frozen=True, slots=True)
 class Configured(Response):
     """The complete configuration in force after a configure request."""
 
@@ -467,7 +460,6 @@ class Configured(Response):
     current_limit_a: tuple[float, ...]
 
 
-@dataclass(frozen=True, slots=True)
 class Ack(Response):
     """A request without a payload of its own succeeded; ``request`` names it."""
 
@@ -475,7 +467,6 @@ class Ack(Response):
     request: str = ""
 
 
-@dataclass(frozen=True, slots=True)
 class AdcReading(Response):
     """Every ADC channel as its 12-bit code and in volts (0-5 V)."""
 
@@ -484,7 +475,6 @@ class AdcReading(Response):
     volts: tuple[float, ...]
 
 
-@dataclass(frozen=True, slots=True)
 class Status(Response):
     """The box's state. ``fault`` is None when the outputs are enabled. Currents in A per
     channel: what was commanded (after the DAC) and what the amplifiers deliver (after the
@@ -503,11 +493,10 @@ class Status(Response):
     mode: str = MODE_LOCKSTEP
     rx_bytes: int = SAMPLE_BASE_SIZE
     tx_bytes: int = CONTROL_BASE_SIZE
-    management: dict[str, int] = field(default_factory=dict)
-    plant: dict[str, float] = field(default_factory=dict)
+    management: dict[str, int] = msgspec.field(default_factory=dict)
+    plant: dict[str, float] = msgspec.field(default_factory=dict)
 
 
-@dataclass(frozen=True, slots=True)
 class ErrorReply(Response):
     """A refused or malformed request: an ``ErrorCode`` and a message a person can act on."""
 
@@ -515,11 +504,9 @@ class ErrorReply(Response):
     code: int
     message: str
 
-    def __post_init__(self) -> None:
-        try:
-            ErrorCode(self.code)
-        except ValueError:
-            raise _bad(f"unknown error code {self.code}") from None
+    def _check(self) -> None:
+        if self.code not in _ERROR_CODES:
+            raise invalid("code", f"is not a known error code, got {shown(self.code)}")
 
     def to_exception(self) -> RemoteError | VersionMismatchError:
         if self.code == ErrorCode.VERSION_MISMATCH:

@@ -2,10 +2,10 @@
 
 from __future__ import annotations
 
-import dataclasses
 import re
 from pathlib import Path
 
+import msgspec
 import pytest
 
 from protocol.codes import ControlFlags, ErrorCode, FaultCode, SampleStatus
@@ -101,7 +101,7 @@ def test_message_table():
     for msg_type, direction, field_cell, answered in rows:
         cls = MESSAGE_TYPES[msg_type]
         names = [] if field_cell == "none" else [x.strip() for x in field_cell.split(",")]
-        assert names == [f.name for f in dataclasses.fields(cls)]
+        assert names == [f.name for f in msgspec.structs.fields(cls)]
         assert direction == ("host -> box" if issubclass(cls, Request) else "box -> host")
         if msg_type in REPLY_TYPES:
             assert answered == f"{REPLY_TYPES[msg_type]}, error"

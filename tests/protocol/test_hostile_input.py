@@ -9,6 +9,7 @@ import math
 import struct
 
 import msgpack
+import msgspec
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -205,7 +206,7 @@ _HOSTILE = st.sampled_from(
 @given(st.sampled_from(sorted(MESSAGE_TYPES)), st.data())
 def test_hostile_values_in_every_field_of_every_message(msg_type, data):
     cls = MESSAGE_TYPES[msg_type]
-    names = list(cls.__dataclass_fields__)
+    names = [f.name for f in msgspec.structs.fields(cls)]
     chosen = data.draw(st.lists(st.sampled_from(names), unique=True)) if names else []
     fields = {name: data.draw(_HOSTILE) for name in chosen}
     msg_id = data.draw(st.sampled_from([1, 0, -1, 2**64 - 1, -(2**63)]))

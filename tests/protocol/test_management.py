@@ -7,7 +7,9 @@ from __future__ import annotations
 
 import hashlib
 import hmac
+import math
 import stat
+import typing
 
 import msgpack
 import pytest
@@ -17,8 +19,10 @@ from hypothesis import strategies as st
 from protocol import ErrorCode, FaultCode, RemoteError, RemoteProtocolError, VersionMismatchError
 from protocol.errors import ConfigurationError, LocalProtocolError
 from protocol.framing import frame_body
+from protocol.layouts import CHANNELS
 from protocol.management import (
     MESSAGE_TYPES,
+    MODES,
     PROTOCOL_VERSION,
     REPLY_TYPES,
     Ack,
@@ -27,6 +31,7 @@ from protocol.management import (
     ClearFault,
     Configure,
     Configured,
+    CurrentLimits,
     Envelope,
     ErrorReply,
     Fault,
@@ -34,6 +39,7 @@ from protocol.management import (
     Hello,
     HelloReply,
     MessageReader,
+    Mode,
     ReadAdc,
     Release,
     ResetCounters,
@@ -162,7 +168,7 @@ _values = st.recursive(
 
 @given(st.sampled_from(sorted(MESSAGE_TYPES)), st.dictionaries(st.text(max_size=20), _values))
 def test_well_formed_msgpack_with_bad_fields(msg_type, fields):
-    body = msgpack.packb({"type": msg_type, "id": 1, **fields})
+    body = msgpack.packb({**fields, "type": msg_type, "id": 1})  # the envelope keys win
     try:
         env = decode_body(body)
     except RemoteProtocolError as exc:
@@ -178,9 +184,9 @@ def test_field_checks_name_the_problem():
         ({"type": "configure", "id": 1, "mode": "burst"}, "mode"),
         ({"type": "configure", "id": 1, "watchdog_timeout_s": 0.0}, "cannot be switched off"),
         ({"type": "configure", "id": 1, "current_limit_a": [1, 2, float("nan"), 4]}, "finite"),
-        ({"type": "configure", "id": 1, "current_limit_a": [1, 2]}, "4 values"),
+        ({"type": "configure", "id": 1, "current_limit_a": [1, 2]}, "array of 4 numbers"),
         ({"type": "configure", "id": 1, "rx_bytes": "8"}, "integer"),
-        ({"type": "claim", "id": 1, "extra": 1}, "unknown fields"),
+        ({"type": "claim", "id": 1, "extra": 1}, "extra is not a known key"),
         ({"type": "teleport", "id": 1}, "unknown management message type"),
         ({"type": "claim"}, "id"),
         ([1, 2], "map"),
@@ -193,6 +199,156 @@ def test_field_checks_name_the_problem():
         Configure(stream_rate_hz=-1.0)
     with pytest.raises(LocalProtocolError):
         ErrorReply(999, "no such code")
+
+
+STATUS = {
+    "type": "status_reply",
+    "id": 1,
+    "fault": None,
+    "commanded_current_a": [0.0] * 4,
+    "output_current_a": [0.0] * 4,
+    "counters": {},
+    "watchdog_trips": 0,
+    "uptime_s": 1.0,
+}
+
+
+@pytest.mark.parametrize(
+    ("fields", "message"),
+    [
+        (
+            {"type": "configure", "rx_bytes": 9},
+            "rx_bytes must be a sample size (even, 8..64), got 9",
+        ),
+        (
+            {"type": "configure", "tx_bytes": 8},
+            "tx_bytes must be a control size (even, 16..64), got 8",
+        ),
+        (
+            {"type": "configure", "mode": "burst"},
+            "mode must be 'lockstep' or 'stream', got 'burst'",
+        ),
+        (
+            {"type": "configure", "stream_rate_hz": -1.0},
+            "stream_rate_hz must be a number > 0, got -1.0",
+        ),
+        (
+            {"type": "configure", "stream_rate_hz": 3e4},
+            "stream_rate_hz must be a number <= 20000, got 30000.0",
+        ),
+        (
+            {"type": "configure", "stream_rate_hz": math.inf},
+            "stream_rate_hz must be a finite number, got inf",
+        ),
+        (
+            {"type": "configure", "watchdog_timeout_s": 0.0},
+            "watchdog_timeout_s must be in [0.001, 10] s (the watchdog cannot be switched off), "
+            "got 0.0",
+        ),
+        (
+            {"type": "configure", "watchdog_timeout_s": math.nan},
+            "watchdog_timeout_s must be a finite number, got nan",
+        ),
+        (
+            {"type": "configure", "current_limit_a": [1, 2, math.nan, 4]},
+            "current_limit_a[2] must be a finite number, got nan",
+        ),
+        (
+            {"type": "configure", "current_limit_a": [1, 2, 0, 4]},
+            "current_limit_a[2] must be a number > 0, got 0",
+        ),
+        (
+            {"type": "configure", "current_limit_a": [1, 2]},
+            "current_limit_a must be an array of 4 numbers, got 2: [1, 2]",
+        ),
+        ({"type": "configure", "rx_bytes": "8"}, "rx_bytes must be an integer, got '8'"),
+        ({"type": "configure", "rx_bytes": True}, "rx_bytes must be an integer, got true"),
+        ({"type": "claim", "extra": 1}, "extra is not a known key; known: data_port, mac"),
+        ({"type": "claim", "a\nb\x00": 1}, "a\\nb\\x00 is not a known key; known: data_port, mac"),
+        ({"type": "claim", "data_port": 0}, "data_port must be an integer >= 1, got 0"),
+        ({"type": "claim", "data_port": 70000}, "data_port must be an integer <= 65535, got 70000"),
+        (
+            {"type": "hello", "version": [1, 2, 3]},
+            "version must be an array of 2 integers, got 3: [1, 2, 3]",
+        ),
+        ({"type": "hello", "version": [1, "x"]}, "version[1] must be an integer, got 'x'"),
+        (
+            {**STATUS, "fault": {"code": 99, "cause": "x"}},
+            "fault.code is not a known fault code, got 99",
+        ),
+        (
+            {**STATUS, "fault": {"code": 1, "cause": "x", "zz": 0}},
+            "fault.zz is not a known key; known: code, cause, at_s",
+        ),
+        ({**STATUS, "fault": 5}, "fault must be a table, got 5"),
+        (
+            {**STATUS, "counters": {"valid": 1, "late": "x"}},
+            "counters['late'] must be an integer, got 'x'",
+        ),
+        ({**STATUS, "counters": {b"k": 1}}, "counters key must be a string, got 1 bytes"),
+        ({**STATUS, "plant": {"steps": None}}, "plant['steps'] must be a number, got None"),
+        ({**STATUS, "uptime_s": None}, "uptime_s must be a number, got None"),
+        ({k: v for k, v in STATUS.items() if k != "uptime_s"}, "uptime_s is missing (required)"),
+        ({"type": "adc", "codes": [1, 2.5], "volts": []}, "codes[1] must be an integer, got 2.5"),
+        ({"type": "error", "code": 999, "message": "x"}, "code is not a known error code, got 999"),
+    ],
+)
+def test_a_bad_field_is_named_with_the_problem_and_the_value(fields, message):
+    """Every refusal says which message, which field (key path), what was wrong and the
+    value given, on one line, with the code BAD_VALUE."""
+    body = msgpack.packb({**fields, "id": 3}, use_bin_type=True)
+    with pytest.raises(RemoteProtocolError) as info:
+        decode_body(body)
+    assert str(info.value) == f"{fields['type']}: {message}"
+    assert info.value.code is ErrorCode.BAD_VALUE and info.value.request_id == 3
+
+
+@pytest.mark.parametrize(
+    ("build", "message"),
+    [
+        (
+            lambda: Configure(stream_rate_hz=-1.0),
+            "configure: stream_rate_hz must be a number > 0, got -1.0",
+        ),
+        (
+            lambda: Configure(current_limit_a=(1.0, 2.0, -3.0, 4.0)),
+            "configure: current_limit_a[2] must be a number > 0, got -3.0",
+        ),
+        (
+            lambda: Configure(rx_bytes=9),
+            "configure: rx_bytes must be a sample size (even, 8..64), got 9",
+        ),
+        (lambda: Claim(data_port=0), "claim: data_port must be an integer >= 1, got 0"),
+        (
+            lambda: HelloReply(nonce="ab"),
+            "hello_reply: nonce must be nil or 32 lowercase hex digits, got 'ab'",
+        ),
+        (lambda: ErrorReply(999, "x"), "error: code is not a known error code, got 999"),
+        (lambda: Fault(99, "x"), "fault: code is not a known fault code, got 99"),
+        (lambda: Ack(5), "ack: request must be a string, got 5"),
+    ],
+)
+def test_a_message_built_in_code_is_checked_by_the_same_schema(build, message):
+    with pytest.raises(LocalProtocolError) as info:
+        build()
+    assert str(info.value) == message and info.value.code is ErrorCode.BAD_VALUE
+
+
+def test_arrays_decode_to_tuples_and_messages_are_frozen():
+    body = msgpack.packb({**STATUS, "fault": {"code": 1, "cause": "watchdog", "at_s": 2}})
+    status = decode_body(body).message
+    assert status.commanded_current_a == (0.0,) * 4 and isinstance(status.output_current_a, tuple)
+    assert status.fault == Fault(1, "watchdog", 2.0) and status.fault.at_s == 2.0
+    assert status.fault.fault_code is FaultCode(1)
+    with pytest.raises(AttributeError):
+        status.uptime_s = 2.0  # type: ignore[misc]
+    configure = decode_body(
+        msgpack.packb({"type": "configure", "id": 1, "current_limit_a": [1, 2, 3, 4]})
+    ).message
+    assert configure.current_limit_a == (1.0, 2.0, 3.0, 4.0)
+    assert all(isinstance(x, float) for x in configure.current_limit_a)
+    assert len(typing.get_args(CurrentLimits)) == CHANNELS
+    assert typing.get_args(Mode) == MODES
 
 
 def test_version_mismatch_is_refused_naming_both_versions():
