@@ -1,7 +1,8 @@
 """Device models for every device of the five papers (docs/papers.md), behind one interface
 (``base``); device families are pluggable (``register_family``, the ``hapticnet.devices``
-entry-point group) and parameter files are read with messages naming the file and the key
-(``params_common``)."""
+entry-point group) and parameter files are read through the one schema layer
+(``protocol.schema``: a family's ``DeviceFile`` schema, ``params_common``) with messages naming
+the file and the key."""
 
 from devices.base import (
     ActuatorSpec,
@@ -15,7 +16,14 @@ from devices.base import (
     SingularityError,
     UnknownDeviceError,
 )
-from devices.params_common import ParamError, Params, parse_joints
+from devices.params_common import (
+    DeviceFile,
+    JointSpec,
+    ParamError,
+    Params,
+    parse_joints,
+    read_device_file,
+)
 from devices.registry import (
     DEFAULT_DEVICE,
     ENTRY_POINT_GROUP,
@@ -33,10 +41,12 @@ __all__ = [
     "ActuatorSpec",
     "CountUnwrapper",
     "DeviceError",
+    "DeviceFile",
     "DeviceModel",
     "EncoderSpec",
     "ForwardSolution",
     "JointLimitError",
+    "JointSpec",
     "NoValidSolutionError",
     "ParamError",
     "Params",
@@ -47,6 +57,7 @@ __all__ = [
     "known_families",
     "load_device",
     "parse_joints",
+    "read_device_file",
     "read_params",
     "register_family",
 ]

@@ -47,6 +47,7 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import msgspec
 import numpy as np
 
 from devices.base import (
@@ -58,13 +59,16 @@ from devices.base import (
     JointLimitError,
     NoValidSolutionError,
 )
-from devices.homing import Homing, HomingConfig, HomingResult
-from devices.params_common import Params, parse_joints
+from devices.homing import Homing, HomingConfig, HomingResult, HomingTable
+from devices.params_common import DeviceFile, check_fields, read_device_file
+from protocol.schema import Finite, NonNegative, Positive, Strict
 
 #: standard gravity, m/s^2; the default gravity vector is (0, 0, -STANDARD_GRAVITY) (-u_3)
 STANDARD_GRAVITY = 9.80665
 
 Vec3 = tuple[float, float, float]
+#: gravity along -u_3 (section 4)
+DEFAULT_GRAVITY_M_S2: Vec3 = (0.0, 0.0, -STANDARD_GRAVITY)
 
 
 # ---- parameters -------------------------------------------------------------------------------
@@ -90,13 +94,7 @@ class HiphadGeometry:
     cp_m: float
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not math.isfinite(value):
-                raise DeviceError(f"hiphad geometry: {f.name} must be finite, got {value}")
-        for name in ("l1_m", "l4_m", "l5_m"):
-            if getattr(self, name) <= 0:
-                raise DeviceError(f"hiphad geometry: {name} must be positive")
+        check_fields(self, GeometryTable, "hiphad geometry")
         if self.l4_m < self.l5_m:
             raise DeviceError(
                 f"hiphad geometry: eq. (6) needs l4 >= l5 (got l4 = {self.l4_m}, l5 = {self.l5_m})"
@@ -124,19 +122,51 @@ class HiphadMasses:
     link5_kg: float
     link5_com_m: float
     platform_kg: float
-    gravity_m_s2: Vec3 = (0.0, 0.0, -STANDARD_GRAVITY)
+    gravity_m_s2: Vec3 = DEFAULT_GRAVITY_M_S2
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            if f.name == "gravity_m_s2":
-                continue
-            value = getattr(self, f.name)
-            if not math.isfinite(value) or (f.name.endswith("_kg") and value < 0):
-                raise DeviceError(f"hiphad masses: {f.name} must be finite and >= 0, got {value}")
-        if len(self.gravity_m_s2) != 3 or not all(math.isfinite(g) for g in self.gravity_m_s2):
-            raise DeviceError(
-                f"hiphad masses: gravity must be 3 finite numbers, got {self.gravity_m_s2}"
-            )
+        check_fields(self, MassesTable, "hiphad masses")
+
+
+# ---- the parameter file ----------------------------------------------------------------------
+
+
+class GeometryTable(Strict, frozen=True, kw_only=True):
+    """``[geometry]``: ``HiphadGeometry``'s fields and their bounds (m)."""
+
+    s_m: Finite
+    l1_m: Positive
+    l2_m: Finite
+    l4_m: Positive
+    l5_m: Positive
+    cx_m: Finite
+    cp_m: Finite
+
+
+class MassesTable(Strict, frozen=True, kw_only=True):
+    """``[masses]``: ``HiphadMasses``'s fields and their bounds (kg, m, m/s^2)."""
+
+    link1_kg: NonNegative
+    link1_com_m: Finite
+    link2_kg: NonNegative
+    link3_kg: NonNegative
+    link3_com_m: Finite
+    link4_kg: NonNegative
+    link4_com_m: Finite
+    link5_kg: NonNegative
+    link5_com_m: Finite
+    platform_kg: NonNegative
+    gravity_m_s2: tuple[Finite, Finite, Finite] = DEFAULT_GRAVITY_M_S2
+
+
+class HiphadFile(DeviceFile, frozen=True, kw_only=True):
+    """A HIPHAD parameter file: three direct-drive revolute joints."""
+
+    n_joints = 3
+
+    geometry: GeometryTable
+    masses: MassesTable
+    homing: HomingTable = HomingTable()
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,24 +246,13 @@ class Hiphad(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> Hiphad:
-        """Build from a parameter table (see ``params/hiphad.toml``); ParamError names the
-        key."""
-        p = Params.top(params)
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        geo = p.table_of("geometry")
-        lengths = {k: {"positive": True} for k in ("l1_m", "l4_m", "l5_m")}
-        geometry = HiphadGeometry(**geo.fields(HiphadGeometry, **lengths))
-        geo.finish()
-        m = p.table_of("masses")
-        kg = {f.name: {"nonnegative": True} for f in dataclasses.fields(HiphadMasses)
-              if f.name.endswith("_kg")}  # fmt: skip
-        masses = HiphadMasses(**m.fields(HiphadMasses, **kg))
-        m.finish()
-        h = p.table_of("homing", {})
-        homing = HomingConfig(**h.fields(HomingConfig))
-        h.finish()
-        p.finish()
-        return cls(encoders, actuators, limits, geometry, masses, homing)
+        """Build from a parameter table (see ``params/hiphad.toml``, ``HiphadFile``); a
+        DeviceError names the key (a geometry the model refuses says why)."""
+        f = read_device_file(params, HiphadFile)
+        encoders, actuators, limits = f.joint_parts()
+        geometry = HiphadGeometry(**msgspec.structs.asdict(f.geometry))
+        masses = HiphadMasses(**msgspec.structs.asdict(f.masses))
+        return cls(encoders, actuators, limits, geometry, masses, f.homing.config())
 
     def _check_assembly_mode(self) -> None:
         """Refuse a geometry for which eq. (5)-(6)'s sign choices are not the assembly mode or

@@ -8,13 +8,14 @@ ramp to the middle); ``Hiphad.homing()`` builds one for the device's joints.
 
 from __future__ import annotations
 
-import dataclasses
 import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 
 from devices.base import DeviceError
+from devices.params_common import check_fields, given
+from protocol.schema import NonNegative, Positive, Strict
 
 
 class HomingError(DeviceError):
@@ -85,13 +86,32 @@ class HomingConfig:
     phase_timeout_s: float = 10.0
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            value = getattr(self, f.name)
-            if not (math.isfinite(value) and value >= 0):
-                raise DeviceError(f"hiphad homing: {f.name} must be finite and >= 0, got {value}")
-        for name in ("seek_speed_rad_s", "velocity_filter_s", "phase_timeout_s", "seek_torque_nm"):
-            if getattr(self, name) <= 0:
-                raise DeviceError(f"hiphad homing: {name} must be positive")
+        check_fields(self, HomingTable, "hiphad homing")
+
+
+class HomingTable(Strict, frozen=True, kw_only=True):
+    """The ``[homing]`` table of a device file: ``HomingConfig``'s fields and their bounds,
+    each optional (an absent key keeps ``HomingConfig``'s default)."""
+
+    seek_speed_rad_s: Positive | None = None
+    seek_velocity_gain_nm_s_per_rad: NonNegative | None = None
+    seek_torque_nm: Positive | None = None
+    stall_speed_rad_s: NonNegative | None = None
+    stall_time_s: NonNegative | None = None
+    velocity_filter_s: Positive | None = None
+    range_tolerance_rad: NonNegative | None = None
+    kp_nm_per_rad: NonNegative | None = None
+    ki_nm_per_rad_s: NonNegative | None = None
+    kd_nm_s_per_rad: NonNegative | None = None
+    integral_limit_nm: NonNegative | None = None
+    torque_limit_nm: NonNegative | None = None
+    settle_tolerance_rad: NonNegative | None = None
+    settle_time_s: NonNegative | None = None
+    phase_timeout_s: Positive | None = None
+
+    def config(self) -> HomingConfig:
+        """The ``HomingConfig`` of this table: the keys given, the defaults for the rest."""
+        return HomingConfig(**given(self))
 
 
 @dataclass(frozen=True, slots=True)

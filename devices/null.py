@@ -23,10 +23,27 @@ from typing import Any
 import numpy as np
 
 from devices.base import DeviceModel, ForwardSolution, NoValidSolutionError
-from devices.params_common import ParamError, Params, parse_joints
+from devices.params_common import DeviceFile, read_device_file
+from protocol.schema import invalid
 
 _JACOBIAN = np.hstack([np.eye(3), np.zeros((3, 1))])
 _JACOBIAN.flags.writeable = False
+
+
+class NullFile(DeviceFile, frozen=True, kw_only=True):
+    """A null-device parameter file: four linear joints, no other keys."""
+
+    n_joints = 4
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        for i, joint in enumerate(self.joints):
+            if joint.metres_per_turn is None:
+                raise invalid(
+                    f"joints[{i}].metres_per_turn",
+                    "is missing: the null device's joints are linear (their coordinates are "
+                    "the tip, in metres)",
+                )
 
 
 class NullDevice(DeviceModel):
@@ -39,17 +56,8 @@ class NullDevice(DeviceModel):
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> NullDevice:
         """Build from a parameter table (see ``params/null.toml``): the four ``[[joints]]``,
-        each linear (``metres_per_turn``); ParamError names the key."""
-        p = Params.top(params)
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        p.finish()
-        for i, enc in enumerate(encoders):
-            if enc.metres_per_turn is None:
-                raise ParamError(
-                    f"joints[{i}].metres_per_turn",
-                    "is missing: the null device's joints are linear (their coordinates are "
-                    "the tip, in metres)",
-                )
+        each linear (``metres_per_turn``); a DeviceError names the key."""
+        encoders, actuators, limits = read_device_file(params, NullFile).joint_parts()
         return cls(encoders, actuators, limits)
 
     # ---- kinematics -----------------------------------------------------------------------

@@ -41,7 +41,8 @@ from devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from devices.params_common import ParamError, Params, parse_joints
+from devices.params_common import DeviceFile, read_device_file
+from protocol.schema import Finite, Positive, Strict, invalid
 
 Matrix2 = tuple[tuple[float, float], tuple[float, float]]
 
@@ -264,18 +265,41 @@ class ResolutionMap:
     resolution_m: np.ndarray
 
 
-def read_workspace_mm(p: Params, name: str) -> WorkspaceRectangle:
-    """The rectangle of table ``name`` (``x_left``, ``x_right``, ``y_bottom``, ``y_top`` in
-    mm) of a parameter file, in m."""
-    ws = p.table_of(name)
-    x_left, x_right = ws.number("x_left"), ws.number("x_right")
-    y_bottom, y_top = ws.number("y_bottom"), ws.number("y_top")
-    ws.finish()
-    if not x_left < x_right:
-        raise ParamError(ws.key("x_left"), f"must be < x_right, got {x_left:g} and {x_right:g}")
-    if not y_bottom < y_top:
-        raise ParamError(ws.key("y_bottom"), f"must be < y_top, got {y_bottom:g} and {y_top:g}")
-    return WorkspaceRectangle(x_left * 1e-3, x_right * 1e-3, y_bottom * 1e-3, y_top * 1e-3)
+# ---- the parameter file ------------------------------------------------------------------
+
+
+class WorkspaceMm(Strict, frozen=True, kw_only=True):
+    """A ``[workspace_mm]`` table: the rectangle's sides in mm."""
+
+    x_left: Finite
+    x_right: Finite
+    y_bottom: Finite
+    y_top: Finite
+
+    def __post_init__(self) -> None:
+        if not self.x_left < self.x_right:
+            raise invalid("x_left", f"must be < x_right, got {self.x_left:g} and {self.x_right:g}")
+        if not self.y_bottom < self.y_top:
+            raise invalid("y_bottom", f"must be < y_top, got {self.y_bottom:g} and {self.y_top:g}")
+
+    def rectangle(self) -> WorkspaceRectangle:
+        """The rectangle in m."""
+        return WorkspaceRectangle(
+            self.x_left * 1e-3, self.x_right * 1e-3, self.y_bottom * 1e-3, self.y_top * 1e-3
+        )
+
+
+#: five link lengths a1..a5 (the paper's a), in mm in the file
+LinksMm = tuple[Positive, Positive, Positive, Positive, Positive]
+
+
+class PantographFile(DeviceFile, frozen=True, kw_only=True):
+    """A Pantograph Mk-II parameter file: two revolute joints (theta1, theta5)."""
+
+    n_joints = 2
+
+    links_mm: LinksMm
+    workspace_mm: WorkspaceMm
 
 
 class Pantograph(DeviceModel):
@@ -302,14 +326,12 @@ class Pantograph(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> Pantograph:
-        """Build from a parameter table (see ``params/pantograph.toml``); ParamError names
-        the key."""
-        p = Params.top(params)
-        links = FiveBarLinks(*(a * 1e-3 for a in p.numbers("links_mm", 5, positive=True)))
-        workspace = read_workspace_mm(p, "workspace_mm")
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        p.finish()
-        return cls(links, workspace, encoders, actuators, limits, name=params.get("name"))
+        """Build from a parameter table (see ``params/pantograph.toml``, ``PantographFile``);
+        a DeviceError names the key."""
+        f = read_device_file(params, PantographFile)
+        links = FiveBarLinks(*(a * 1e-3 for a in f.links_mm))
+        encoders, actuators, limits = f.joint_parts()
+        return cls(links, f.workspace_mm.rectangle(), encoders, actuators, limits, name=f.name)
 
     # ---- kinematics ---------------------------------------------------------------------
 

@@ -43,7 +43,8 @@ from devices.base import (
     ForwardSolution,
     NoValidSolutionError,
 )
-from devices.params_common import ParamError, Params, check_numbers, parse_joints
+from devices.params_common import DeviceFile, given, read_device_file
+from protocol.schema import Count, Finite, NonNegative, Positive, Strict, invalid
 
 #: Table II's coefficients are per degree per second and in milliamps
 _MA = 1e-3
@@ -121,6 +122,89 @@ class DlsSettings:
             raise DeviceError("planar3 DLS: need at least one seed of 3 joint angles")
 
 
+# ---- the parameter file ----------------------------------------------------------------
+
+
+Three = tuple[Finite, Finite, Finite]
+
+
+class GeometryTable(Strict, frozen=True, kw_only=True):
+    """``[geometry]``: the three arm lengths and the workspace half-disc's radius (m)."""
+
+    link_lengths_m: tuple[Positive, Positive, Positive]
+    workspace_radius_m: Positive
+
+    def __post_init__(self) -> None:
+        reach = sum(self.link_lengths_m)
+        if self.workspace_radius_m > reach:
+            raise invalid(
+                "workspace_radius_m",
+                f"must be within the arm's reach {reach:g} m, got {self.workspace_radius_m:g}",
+            )
+
+
+class FrictionTable(Strict, frozen=True, kw_only=True):
+    """``[friction]``: Table II's c1 (mA per deg/s) and c2 (mA), one per joint."""
+
+    c1_ma_per_deg_s: tuple[NonNegative, NonNegative, NonNegative]
+    c2_ma: tuple[NonNegative, NonNegative, NonNegative]
+
+
+class IkTable(Strict, frozen=True, kw_only=True):
+    """``[ik]``: ``DlsSettings`` (eq. (4)-(5)), each key optional (its default), the seeds in
+    degrees."""
+
+    joint_weights: tuple[Positive, Positive, Positive] | None = None
+    damping_m: Positive | None = None
+    max_step_m: Positive | None = None
+    tolerance_m: Positive | None = None
+    max_iterations: Count | None = None
+    stall_iterations: Count | None = None
+    seeds_deg: tuple[Three, ...] | None = None
+
+    def __post_init__(self) -> None:
+        if self.seeds_deg is not None and not self.seeds_deg:
+            raise invalid("seeds_deg", "must be an array of [q0, q1, q2] arrays")
+
+    def settings(self) -> DlsSettings:
+        """The ``DlsSettings`` of this table: the keys given, the defaults for the rest."""
+        values = given(self)
+        if values.pop("seeds_deg", None) is not None:
+            values["seeds_rad"] = self.seeds_rad()
+        return DlsSettings(**values)
+
+    def seeds_rad(self) -> tuple[tuple[float, float, float], ...] | None:
+        """The seeds given, in rad (None: not given)."""
+        if self.seeds_deg is None:
+            return None
+        return tuple(
+            (math.radians(a), math.radians(b), math.radians(c)) for a, b, c in self.seeds_deg
+        )
+
+
+class Planar3File(DeviceFile, frozen=True, kw_only=True):
+    """A planar-robot parameter file: three revolute joints."""
+
+    n_joints = 3
+
+    geometry: GeometryTable
+    friction: FrictionTable
+    ik: IkTable = IkTable()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        limits = [j.joint_limits() for j in self.joints]
+        seeds = self.ik.seeds_rad() or DlsSettings().seeds_rad
+        for i, seed in enumerate(seeds):
+            for j, (x, (lo, hi)) in enumerate(zip(seed, limits, strict=True)):
+                if not lo <= x <= hi:
+                    raise invalid(
+                        f"ik.seeds_deg[{i}][{j}]",
+                        f"= {math.degrees(x):g} deg is outside joints[{j}]'s limits "
+                        f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg",
+                    )
+
+
 class Planar3R(DeviceModel):
     """3-DOF serial planar arm, end-effector (x, y) in metres (planar-robot report)."""
 
@@ -157,56 +241,14 @@ class Planar3R(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> Planar3R:
-        """Build from a parameter table (see ``params/planar3.toml``); ParamError names the
-        key."""
-        p = Params.top(params)
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        geo = p.table_of("geometry")
-        links = geo.numbers("link_lengths_m", 3, positive=True)
-        radius = geo.number("workspace_radius_m", positive=True)
-        geo.finish()
-        if radius > sum(links):
-            raise ParamError(
-                "geometry.workspace_radius_m",
-                f"must be within the arm's reach {sum(links):g} m, got {radius:g}",
-            )
-        fr = p.table_of("friction")
-        friction = FrictionModel.from_table(
-            fr.numbers("c1_ma_per_deg_s", cls.n_joints, nonnegative=True),
-            fr.numbers("c2_ma", cls.n_joints, nonnegative=True),
-        )
-        fr.finish()
-        ik = p.table_of("ik", {})
-        settings = ik.fields(
-            DlsSettings,
-            exclude=("seeds_rad",),
-            joint_weights={"positive": True},
-            damping_m={"positive": True},
-            max_step_m={"positive": True},
-            tolerance_m={"positive": True},
-            max_iterations={"minimum": 1},
-            stall_iterations={"minimum": 1},
-        )
-        if ik.has("seeds_deg"):
-            raw = ik.table["seeds_deg"]
-            if not isinstance(raw, list) or not raw:
-                raise ParamError(ik.key("seeds_deg"), "must be an array of [q0, q1, q2] arrays")
-            settings["seeds_rad"] = tuple(
-                tuple(math.radians(x) for x in check_numbers(ik.key(f"seeds_deg[{i}]"), seed, 3))
-                for i, seed in enumerate(raw)
-            )
-        ik.finish()
-        dls = DlsSettings(**settings)
-        for i, seed in enumerate(dls.seeds_rad):
-            for j, (x, (lo, hi)) in enumerate(zip(seed, limits, strict=True)):
-                if not lo <= x <= hi:
-                    raise ParamError(
-                        ik.key(f"seeds_deg[{i}][{j}]"),
-                        f"= {math.degrees(x):g} deg is outside joints[{j}]'s limits "
-                        f"[{math.degrees(lo):g}, {math.degrees(hi):g}] deg",
-                    )
-        p.finish()
-        return cls(encoders, actuators, limits, links, radius, friction, dls)
+        """Build from a parameter table (see ``params/planar3.toml``, ``Planar3File``); a
+        DeviceError names the key."""
+        f = read_device_file(params, Planar3File)
+        encoders, actuators, limits = f.joint_parts()
+        friction = FrictionModel.from_table(f.friction.c1_ma_per_deg_s, f.friction.c2_ma)
+        radius = f.geometry.workspace_radius_m
+        links = f.geometry.link_lengths_m
+        return cls(encoders, actuators, limits, links, radius, friction, f.ik.settings())
 
     # ---- kinematics: appendix 1 and 2 -----------------------------------------------------
 

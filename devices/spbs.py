@@ -70,7 +70,8 @@ from devices.base import (
     NoValidSolutionError,
     SingularityError,
 )
-from devices.params_common import ParamError, Params, parse_joints
+from devices.params_common import DeviceFile, read_device_file
+from protocol.schema import Finite, Positive, Strict, invalid
 
 # ---- geometry of the family (section 2.1) -------------------------------------------------
 
@@ -418,6 +419,47 @@ def _sym_cond(a, bdiag, det_j: float) -> float:
     return math.sqrt(lam1 / lam_min)
 
 
+# ---- the parameter file ------------------------------------------------------------------
+
+
+class Singularity(Strict, frozen=True, kw_only=True):
+    """``[singularity]``: the condition numbers of J where forces start fading and where they
+    are zero (``DeviceModel.force_scale``)."""
+
+    condition_fade_start: Finite = DeviceModel.condition_fade_start
+    condition_limit: Finite = DeviceModel.condition_limit
+
+    def __post_init__(self) -> None:
+        if not 1.0 <= self.condition_fade_start < self.condition_limit:
+            raise ValueError(
+                f"needs 1 <= condition_fade_start < condition_limit, got "
+                f"{self.condition_fade_start:g} and {self.condition_limit:g}"
+            )
+
+
+class SPBSFile(DeviceFile, frozen=True, kw_only=True):
+    """An SPBS parameter file: three revolute joints then the handle's prismatic axis d."""
+
+    n_joints = 4
+
+    handle_length_m: Positive = DEFAULT_HANDLE_LENGTH_M
+    singularity: Singularity = Singularity()
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.joints[3].metres_per_turn is None:
+            raise invalid(
+                "joints[3].metres_per_turn",
+                "is missing (required: joints[3] is the handle's prismatic axis d)",
+            )
+        for i in range(3):
+            if self.joints[i].metres_per_turn is not None:
+                raise invalid(
+                    f"joints[{i}].metres_per_turn",
+                    f"must not be given: joints[{i}] (theta{i + 1}) is revolute",
+                )
+
+
 # ---- the device model --------------------------------------------------------------------
 
 
@@ -471,42 +513,18 @@ class SPBS(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> SPBS:
-        """Build from a parameter table (see ``params/spbs.toml``); ParamError names the key."""
-        p = Params.top(params)
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        if encoders[3].metres_per_turn is None:
-            raise ParamError(
-                "joints[3].metres_per_turn",
-                "is missing (required: joints[3] is the handle's prismatic axis d)",
-            )
-        for i in range(3):
-            if encoders[i].metres_per_turn is not None:
-                raise ParamError(
-                    f"joints[{i}].metres_per_turn",
-                    f"must not be given: joints[{i}] (theta{i + 1}) is revolute",
-                )
-        singular = p.table_of("singularity", {})
-        fade = singular.number("condition_fade_start", None)
-        limit = singular.number("condition_limit", None)
-        singular.finish()
-        fade_start = cls.condition_fade_start if fade is None else fade
-        condition_limit = cls.condition_limit if limit is None else limit
-        if not 1.0 <= fade_start < condition_limit:
-            raise ParamError(
-                "singularity",
-                f"needs 1 <= condition_fade_start < condition_limit, got {fade_start:g} and "
-                f"{condition_limit:g}",
-            )
-        handle = p.number("handle_length_m", DEFAULT_HANDLE_LENGTH_M, positive=True)
-        p.finish()
+        """Build from a parameter table (see ``params/spbs.toml``, ``SPBSFile``); a
+        DeviceError names the key."""
+        f = read_device_file(params, SPBSFile)
+        encoders, actuators, limits = f.joint_parts()
         return cls(
             encoders,
             actuators,
             limits,
-            handle_length_m=handle,
-            name=str(params.get("name", "spbs")),
-            condition_fade_start=fade,
-            condition_limit=limit,
+            handle_length_m=f.handle_length_m,
+            name=f.name or "spbs",
+            condition_fade_start=f.singularity.condition_fade_start,
+            condition_limit=f.singularity.condition_limit,
         )
 
     # ---- orientation -------------------------------------------------------------------

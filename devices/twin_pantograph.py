@@ -49,13 +49,15 @@ from devices.base import (
 )
 from devices.pantograph import (
     FiveBarLinks,
+    LinksMm,
     Matrix2,
+    WorkspaceMm,
     WorkspaceRectangle,
     condition_2x2,
     five_bar_points,
-    read_workspace_mm,
 )
-from devices.params_common import Params, parse_joints
+from devices.params_common import DeviceFile, read_device_file
+from protocol.schema import Finite, NonNegative, Positive, Strict
 
 #: step of the central difference that gives dJ/dt along the joint velocity (rad)
 JDOT_STEP_RAD = 1e-6
@@ -352,6 +354,54 @@ class TwinObserver:
         )
 
 
+# ---- the parameter file ------------------------------------------------------------------
+
+
+class PantographTable(Strict, frozen=True, kw_only=True):
+    """``[pantograph_a]`` / ``[pantograph_b]``: one five-bar (mm) and its mount."""
+
+    links_mm: LinksMm
+    #: where its P1 sits in the device frame (mm) ...
+    mount_mm: tuple[Finite, Finite]
+    #: ... and the turn of its base frame (deg)
+    mount_deg: Finite
+
+    def mounted(self) -> MountedPantograph:
+        x_mm, y_mm = self.mount_mm
+        return MountedPantograph(
+            FiveBarLinks(*(a * 1e-3 for a in self.links_mm)),
+            Mount(x_mm * 1e-3, y_mm * 1e-3, math.radians(self.mount_deg)),
+        )
+
+
+class DynamicsTable(Strict, frozen=True, kw_only=True):
+    """``[dynamics]``: the lumped masses of ``FiveBarDynamics``."""
+
+    proximal_inertia_kgm2: NonNegative
+    elbow_mass_kg: NonNegative
+    tip_mass_kg: NonNegative
+
+
+class ObserverTable(Strict, frozen=True, kw_only=True):
+    """``[observer]``: the Nicosia observer's bandwidth and damping (eq (3))."""
+
+    bandwidth_hz: Positive = 10.0
+    damping: Positive = 1.0
+
+
+class TwinPantographFile(DeviceFile, frozen=True, kw_only=True):
+    """A twin pantograph parameter file: (theta1, theta5) of A, then of B."""
+
+    n_joints = 4
+
+    pantograph_a: PantographTable
+    pantograph_b: PantographTable
+    bar_length_mm: Positive
+    handle_workspace_mm: WorkspaceMm
+    dynamics: DynamicsTable
+    observer: ObserverTable = ObserverTable()
+
+
 # ---- the device model ----------------------------------------------------------------------
 
 
@@ -393,37 +443,16 @@ class TwinPantograph(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> TwinPantograph:
-        """Build from a parameter table (see ``params/twin_pantograph.toml``); ParamError
-        names the key."""
-        p = Params.top(params)
-
-        def mounted(name: str) -> MountedPantograph:
-            table = p.table_of(name)
-            links = table.numbers("links_mm", 5, positive=True)
-            x_mm, y_mm = table.numbers("mount_mm", 2)
-            mount_deg = table.number("mount_deg")
-            table.finish()
-            return MountedPantograph(
-                FiveBarLinks(*(a * 1e-3 for a in links)),
-                Mount(x_mm * 1e-3, y_mm * 1e-3, math.radians(mount_deg)),
-            )
-
-        panto_a, panto_b = mounted("pantograph_a"), mounted("pantograph_b")
-        bar_length_m = p.number("bar_length_mm", positive=True) * 1e-3
-        workspace = read_workspace_mm(p, "handle_workspace_mm")
-        dyn = p.table_of("dynamics")
-        dynamics = FiveBarDynamics(
-            dyn.number("proximal_inertia_kgm2", nonnegative=True),
-            dyn.number("elbow_mass_kg", nonnegative=True),
-            dyn.number("tip_mass_kg", nonnegative=True),
-        )
-        dyn.finish()
-        obs = p.table_of("observer", {})
-        bandwidth_hz = obs.number("bandwidth_hz", 10.0, positive=True)
-        damping = obs.number("damping", 1.0, positive=True)
-        obs.finish()
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        p.finish()
+        """Build from a parameter table (see ``params/twin_pantograph.toml``,
+        ``TwinPantographFile``); a DeviceError names the key."""
+        f = read_device_file(params, TwinPantographFile)
+        panto_a, panto_b = f.pantograph_a.mounted(), f.pantograph_b.mounted()
+        bar_length_m = f.bar_length_mm * 1e-3
+        workspace = f.handle_workspace_mm.rectangle()
+        d = f.dynamics
+        dynamics = FiveBarDynamics(d.proximal_inertia_kgm2, d.elbow_mass_kg, d.tip_mass_kg)
+        bandwidth_hz, damping = f.observer.bandwidth_hz, f.observer.damping
+        encoders, actuators, limits = f.joint_parts()
         return cls(
             panto_a,
             panto_b,
@@ -435,7 +464,7 @@ class TwinPantograph(DeviceModel):
             limits,
             observer_bandwidth_hz=bandwidth_hz,
             observer_damping=damping,
-            name=params.get("name"),
+            name=f.name,
         )
 
     # ---- kinematics ---------------------------------------------------------------------

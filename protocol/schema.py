@@ -250,6 +250,8 @@ def describe(exc: msgspec.ValidationError, data: Any, schema: Any = None) -> tup
             return path, f"must be {words} of {op} {n} {items}{got}"
         if kind.startswith("str") and "matching regex" in rest:
             return path, f"must be {words} of the documented form{got}"
+        if kind.startswith("array") and schema is not None:
+            words = _array_words(schema, raw_path, path)
         return path, f"must be {words}{got}"
     if what.startswith("Invalid enum value"):
         options = _choices(schema, raw_path) if schema is not None else []
@@ -291,6 +293,20 @@ def _item_words(schema: Any, path: str) -> str:
     if args and all(isinstance(a, type) and issubclass(a, msgspec.Struct) for a in args):
         return "tables"
     return "items"
+
+
+def _array_words(schema: Any, raw_path: str, path: str) -> str:
+    """The array type at ``raw_path`` in words: 'an array of 2 numbers', 'an array of
+    tables ([[joints]])' (as TOML writes one), or 'an array' when its items are mixed."""
+    items = _item_words(schema, raw_path)
+    if items == "items":
+        return "an array"
+    if items == "tables":
+        return f"an array of tables ([[{path}]])" if path else "an array of tables"
+    args = getattr(_type_at(schema, raw_path), "__args__", ())
+    if args and Ellipsis not in args and getattr(_type_at(schema, raw_path), "__origin__", None):
+        return f"an array of {len(args)} {items}"
+    return f"an array of {items}"
 
 
 def _sized(value: Any) -> bool:

@@ -25,6 +25,12 @@ desktop haptic device and ASSUMED. The tables, each optional:
   (``EncoderSpec.motor_radians_per_unit``) as the joint's armature, or ``armature``, the
   reflected value itself (kg*m^2 or kg), where a gearbox lies behind the encoder (a servo
   that reports its output shaft).
+
+The section is read through the one schema layer (``protocol.schema``; ``PlantFile``): unknown
+keys are refused, naming the known ones, and every message names the file, the key, the bound
+and the value given (``spbs.toml [plant]: hand.max_force_n must be a number > 0, got -1.0``).
+``[plant.links]``, ``[plant.workspace_stops]`` and ``gravity_m_s2`` belong to the multibody
+model builders (``das_emulator.plant.models``), which check them.
 """
 
 from __future__ import annotations
@@ -35,7 +41,9 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
+from devices.params_common import given
 from protocol.errors import ConfigurationError
+from protocol.schema import Finite, NonNegative, Positive, Strict, convert, invalid
 
 if TYPE_CHECKING:
     from devices.base import DeviceModel
@@ -50,17 +58,6 @@ DEFAULT_JOINT_DYNAMICS: dict[str, dict[str, float]] = {
 
 class PlantParamsError(ConfigurationError):
     """A plant parameter file is missing, not TOML, or has a bad value."""
-
-
-def _positive(source: str, label: str, value: Any, allow_zero: bool = False) -> float:
-    try:
-        x = float(value)
-    except (TypeError, ValueError):
-        raise PlantParamsError(f"{source}: {label} must be a number, got {value!r}") from None
-    if not math.isfinite(x) or x < 0 or (x == 0 and not allow_zero):
-        need = "non-negative" if allow_zero else "positive"
-        raise PlantParamsError(f"{source}: {label} must be {need} and finite, got {value!r}")
-    return x
 
 
 @dataclass(frozen=True, slots=True)
@@ -146,6 +143,95 @@ class PlantParams:
     source: str = "<built in code>"
 
 
+# ---- the [plant] section's schema (protocol.schema) --------------------------------------
+
+#: a number, or a list of one number per task axis
+PerAxis = NonNegative | tuple[NonNegative, ...]
+
+
+class JointTable(Strict, frozen=True, kw_only=True):
+    """``[plant.revolute]`` / ``[plant.prismatic]``: the defaults of every joint of that kind
+    (an absent key keeps ``DEFAULT_JOINT_DYNAMICS``)."""
+
+    inertia: Positive | None = None
+    viscous: NonNegative | None = None
+    coulomb: NonNegative | None = None
+    coulomb_velocity: Positive | None = None
+    rotor_inertia_kgm2: NonNegative | None = None
+    armature: NonNegative | None = None
+
+    def __post_init__(self) -> None:
+        if self.armature is not None and self.rotor_inertia_kgm2 is not None:
+            raise invalid("armature", "and rotor_inertia_kgm2 both given: keep one")
+
+
+class JointRow(JointTable, frozen=True, kw_only=True):
+    """One ``[[plant.joints]]`` table: ``inertia`` required, no friction unless given."""
+
+    inertia: Positive
+
+
+class StopsTable(Strict, frozen=True, kw_only=True):
+    """``[plant.stops]`` (``StopModel``; an absent key keeps its default)."""
+
+    frequency_hz: Positive | None = None
+    damping_ratio: NonNegative | None = None
+
+
+class HandTable(Strict, frozen=True, kw_only=True):
+    """``[plant.hand]`` (``HandModel``)."""
+
+    stiffness: PerAxis = 300.0
+    damping: PerAxis = 6.0
+    max_force_n: Positive = 15.0
+
+
+class WallPushTable(Strict, frozen=True, kw_only=True):
+    """``[plant.wall_push]`` (``WallPushProfile``; an absent key keeps its default, and the
+    axis is the device's last position axis)."""
+
+    axis: int | None = None
+    wall_m: Finite | None = None
+    wall_offset_m: Finite | None = None
+    overshoot_m: NonNegative | None = None
+    dwell_s: NonNegative | None = None
+    approach_s: Positive | None = None
+    hold_s: NonNegative | None = None
+    return_s: Positive | None = None
+
+
+class IntegrationTable(Strict, frozen=True, kw_only=True):
+    """``[plant.integration]`` (``Integration``; an absent key keeps its default)."""
+
+    step_s: Positive | None = None
+    kinematics_period_s: Positive | None = None
+    max_catch_up_s: Positive | None = None
+
+    def __post_init__(self) -> None:
+        if self.step_s is not None and self.step_s > MAX_STEP_S:
+            raise invalid("step_s", f"{self.step_s} s is too coarse (at most 1 ms)")
+
+
+class PlantFile(Strict, frozen=True, kw_only=True):
+    """The ``[plant]`` section. ``links``, ``workspace_stops`` and ``gravity_m_s2`` are read
+    (and checked) by the multibody model builders (``das_emulator.plant.models``)."""
+
+    integration: IntegrationTable = IntegrationTable()
+    stops: StopsTable = StopsTable()
+    hand: HandTable = HandTable()
+    wall_push: WallPushTable = WallPushTable()
+    joints: tuple[JointRow, ...] | None = None
+    revolute: JointTable = JointTable()
+    prismatic: JointTable = JointTable()
+    links: dict[str, Any] | None = None
+    workspace_stops: dict[str, Any] | None = None
+    gravity_m_s2: Any = None
+
+
+#: the coarsest integration sub-step accepted (s)
+MAX_STEP_S = 1.0e-3
+
+
 def load_plant_params(device: DeviceModel, path: str | Path | None = None) -> PlantParams:
     """The plant parameters for ``device``: the ``[plant]`` section of its own parameter file,
     or of the TOML file ``path`` when given (a file without a ``[plant]`` table is read as
@@ -169,46 +255,35 @@ def load_plant_params(device: DeviceModel, path: str | Path | None = None) -> Pl
     return plant_params_from_dict(data, device, source)
 
 
-def _table(data: dict[str, Any], key: str, source: str) -> dict[str, Any]:
-    table = data.get(key, {})
-    if not isinstance(table, dict):
-        raise PlantParamsError(f"{source}: [{key}] must be a table")
-    return table
+def _joint(
+    table: JointTable, defaults: dict[str, float], motor_rad_per_unit: float
+) -> JointDynamics:
+    """``table`` with ``defaults`` for the keys it lacks, the rotor reflected as the
+    armature."""
+    if table.armature is not None:
+        armature = table.armature
+    else:
+        rotor = table.rotor_inertia_kgm2 if table.rotor_inertia_kgm2 is not None else 0.0
+        armature = rotor * motor_rad_per_unit**2
+    values = {**defaults, **given(table)}
+    return JointDynamics(
+        inertia=values["inertia"],
+        viscous=values.get("viscous", 0.0),
+        coulomb=values.get("coulomb", 0.0),
+        coulomb_velocity=values.get("coulomb_velocity", 5.0e-3),
+        armature=armature,
+    )
 
 
-def _per_axis(source: str, label: str, value: Any, task_dim: int) -> tuple[float, ...]:
-    values = value if isinstance(value, list) else [value] * task_dim
+def _per_axis(
+    source: str, label: str, value: float | tuple[float, ...], task_dim: int
+) -> tuple[float, ...]:
+    values = value if isinstance(value, tuple) else (value,) * task_dim
     if len(values) != task_dim:
         raise PlantParamsError(
             f"{source}: {label} needs one value per task axis ({task_dim}), got {len(values)}"
         )
-    return tuple(_positive(source, label, v, allow_zero=True) for v in values)
-
-
-def _joint(
-    source: str, label: str, table: dict[str, Any], motor_rad_per_unit: float
-) -> JointDynamics:
-    rotor = _positive(
-        source, f"{label}.rotor_inertia_kgm2", table.get("rotor_inertia_kgm2", 0.0), True
-    )
-    if "armature" in table:
-        if "rotor_inertia_kgm2" in table:
-            raise PlantParamsError(f"{source}: {label} gives both armature and rotor_inertia_kgm2")
-        armature = _positive(source, f"{label}.armature", table["armature"], True)
-    else:
-        armature = rotor * motor_rad_per_unit**2
-    try:
-        return JointDynamics(
-            inertia=_positive(source, f"{label}.inertia", table["inertia"]),
-            viscous=_positive(source, f"{label}.viscous", table.get("viscous", 0.0), True),
-            coulomb=_positive(source, f"{label}.coulomb", table.get("coulomb", 0.0), True),
-            coulomb_velocity=_positive(
-                source, f"{label}.coulomb_velocity", table.get("coulomb_velocity", 5.0e-3)
-            ),
-            armature=armature,
-        )
-    except KeyError as exc:
-        raise PlantParamsError(f"{source}: {label} lacks {exc.args[0]!r}") from None
+    return tuple(float(v) for v in values)
 
 
 def plant_params_from_dict(
@@ -216,83 +291,42 @@ def plant_params_from_dict(
 ) -> PlantParams:
     """Build and check ``PlantParams`` for ``device`` from a parsed TOML table."""
     n, task_dim = device.n_joints, device.task_dim
+    plant: PlantFile = convert(data, PlantFile, where=source, error=PlantParamsError)
 
-    if "joints" in data:
-        rows = data["joints"]
-        if not isinstance(rows, list) or len(rows) != n:
-            count = len(rows) if isinstance(rows, list) else "no list of"
+    if plant.joints is not None:
+        if len(plant.joints) != n:
             raise PlantParamsError(
-                f"{source}: [[joints]] needs {n} entries for device {device.name!r}, got {count}"
+                f"{source}: [[joints]] needs {n} entries for device {device.name!r}, "
+                f"got {len(plant.joints)}"
             )
         joints = tuple(
-            _joint(source, f"joints[{i}]", row, enc.motor_radians_per_unit)
-            for i, (row, enc) in enumerate(zip(rows, device.encoders, strict=True))
+            _joint(row, {}, enc.motor_radians_per_unit)
+            for row, enc in zip(plant.joints, device.encoders, strict=True)
         )
     else:
         joints = tuple(
             _joint(
-                source,
-                kind,
-                {**DEFAULT_JOINT_DYNAMICS[kind], **_table(data, kind, source)},
+                plant.prismatic if enc.metres_per_turn is not None else plant.revolute,
+                DEFAULT_JOINT_DYNAMICS[
+                    "prismatic" if enc.metres_per_turn is not None else "revolute"
+                ],
                 enc.motor_radians_per_unit,
             )
-            for kind, enc in (
-                ("prismatic" if enc.metres_per_turn is not None else "revolute", enc)
-                for enc in device.encoders
-            )
+            for enc in device.encoders
         )
 
-    stops_t = _table(data, "stops", source)
-    stops = StopModel(
-        frequency_hz=_positive(source, "stops.frequency_hz", stops_t.get("frequency_hz", 50.0)),
-        damping_ratio=_positive(
-            source, "stops.damping_ratio", stops_t.get("damping_ratio", 0.7), True
-        ),
-    )
-
-    hand_t = _table(data, "hand", source)
+    stops = StopModel(**given(plant.stops))
     hand = HandModel(
-        stiffness=_per_axis(source, "hand.stiffness", hand_t.get("stiffness", 300.0), task_dim),
-        damping=_per_axis(source, "hand.damping", hand_t.get("damping", 6.0), task_dim),
-        max_force_n=_positive(source, "hand.max_force_n", hand_t.get("max_force_n", 15.0)),
+        stiffness=_per_axis(source, "hand.stiffness", plant.hand.stiffness, task_dim),
+        damping=_per_axis(source, "hand.damping", plant.hand.damping, task_dim),
+        max_force_n=plant.hand.max_force_n,
     )
-
-    wall_t = _table(data, "wall_push", source)
-    axis = wall_t.get("axis", 2 if task_dim >= 3 else 1)
-    if not isinstance(axis, int) or not 0 <= axis < task_dim:
+    wall_t = given(plant.wall_push)
+    axis = wall_t.pop("axis", 2 if task_dim >= 3 else 1)
+    if not 0 <= axis < task_dim:
         raise PlantParamsError(
             f"{source}: wall_push.axis must be a task axis index 0..{task_dim - 1}, got {axis!r}"
         )
-    wall_m = wall_t.get("wall_m")
-    if wall_m is not None:
-        wall_m = float(wall_m)
-        if not math.isfinite(wall_m):
-            raise PlantParamsError(f"{source}: wall_push.wall_m must be finite")
-    wall = WallPushProfile(
-        axis=axis,
-        wall_m=wall_m,
-        wall_offset_m=float(wall_t.get("wall_offset_m", 0.020)),
-        overshoot_m=_positive(
-            source, "wall_push.overshoot_m", wall_t.get("overshoot_m", 0.005), True
-        ),
-        dwell_s=_positive(source, "wall_push.dwell_s", wall_t.get("dwell_s", 0.5), True),
-        approach_s=_positive(source, "wall_push.approach_s", wall_t.get("approach_s", 1.0)),
-        hold_s=_positive(source, "wall_push.hold_s", wall_t.get("hold_s", 1.0), True),
-        return_s=_positive(source, "wall_push.return_s", wall_t.get("return_s", 1.0)),
-    )
-
-    int_t = _table(data, "integration", source)
-    integration = Integration(
-        step_s=_positive(source, "integration.step_s", int_t.get("step_s", 2.0e-4)),
-        kinematics_period_s=_positive(
-            source, "integration.kinematics_period_s", int_t.get("kinematics_period_s", 1.0e-3)
-        ),
-        max_catch_up_s=_positive(
-            source, "integration.max_catch_up_s", int_t.get("max_catch_up_s", 0.25)
-        ),
-    )
-    if integration.step_s > 1.0e-3:
-        raise PlantParamsError(
-            f"{source}: integration.step_s {integration.step_s} s is too coarse (at most 1 ms)"
-        )
+    wall = WallPushProfile(axis=axis, **wall_t)
+    integration = Integration(**given(plant.integration))
     return PlantParams(joints, stops, hand, wall, integration, source)

@@ -1,5 +1,6 @@
 """A device family from outside the shipped ones, for the registry's tests: an XY stage of two
-prismatic joints (tip = (q0, q1) in m), read with ``devices.Params`` like a shipped family."""
+prismatic joints (tip = (q0, q1) in m), its file read with a ``devices.DeviceFile`` schema like
+a shipped family's."""
 
 from __future__ import annotations
 
@@ -8,7 +9,16 @@ from typing import Any
 
 import numpy as np
 
-from devices import DeviceModel, ForwardSolution, Params, parse_joints
+from devices import DeviceFile, DeviceModel, ForwardSolution, read_device_file
+from protocol.schema import Positive
+
+
+class XYStageFile(DeviceFile, frozen=True, kw_only=True):
+    """The stage's file: two [[joints]] and a gain."""
+
+    n_joints = 2
+
+    stage_gain: Positive = 1.0
 
 
 class XYStage(DeviceModel):
@@ -20,10 +30,7 @@ class XYStage(DeviceModel):
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> XYStage:
-        p = Params.top(params)
-        encoders, actuators, limits = parse_joints(p, cls.n_joints)
-        p.number("stage_gain", 1.0, positive=True)
-        p.finish()
+        encoders, actuators, limits = read_device_file(params, XYStageFile).joint_parts()
         return cls(encoders, actuators, limits)
 
     def forward(self, q: Sequence[float]) -> ForwardSolution:

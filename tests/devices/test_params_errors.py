@@ -83,6 +83,12 @@ CASES = [
     ("hiphad", "stall_time_s = 0.2", "stall_time = 0.2", 0,
      "homing.stall_time is not a known key; known: "),
     ("hiphad", "cp_m = 0.03 ", "", 0, "geometry.cp_m is missing (required)"),
+    ("hiphad", "seek_torque_nm = 0.40", "seek_torque_nm = 0.0", 0,
+     "homing.seek_torque_nm must be a number > 0, got 0.0"),
+    ("twin_pantograph", "bar_length_mm = 50.0", "bar_length_mm = 0.0", 0,
+     "bar_length_mm must be a number > 0, got 0.0"),
+    ("twin_pantograph", "bandwidth_hz = 10.0", "bandwith_hz = 10.0", 0,
+     "observer.bandwith_hz is not a known key; known: bandwidth_hz, damping"),
     ("planar3", "c2_ma = [14.9386, 36.9792, 15.5751]", "c2_ma = [14.9386, 'x', 15.5751]", 0,
      "friction.c2_ma[1] must be a number, got 'x'"),
     ("planar3", "max_iterations = 500", "max_iterations = 0", 0,
@@ -114,6 +120,40 @@ def test_the_file_is_named_even_when_a_model_refuses_a_combination(tmp_path):
     path.write_text(shipped("hiphad").replace("l5_m = 0.22 ", "l5_m = 0.3 "))
     with pytest.raises(DeviceError, match=r"long_l5\.toml: hiphad geometry: .*l4 >= l5"):
         load_device(path)
+
+
+def test_values_built_in_code_are_checked_by_their_tables_schema():
+    """A value type built in code (not read from a file) has the bounds of the table it is
+    read from (the schema), and names the field."""
+    from devices.hiphad import HiphadGeometry
+    from devices.homing import HomingConfig
+
+    with pytest.raises(DeviceError, match=r"^hiphad homing: stall_time_s must be a number >= 0"):
+        HomingConfig(stall_time_s=-1.0)
+    with pytest.raises(DeviceError, match=r"^hiphad homing: phase_timeout_s must be a number > 0"):
+        HomingConfig(phase_timeout_s=0.0)
+    with pytest.raises(
+        DeviceError, match=r"^hiphad geometry: l1_m must be a finite number, got nan"
+    ):
+        HiphadGeometry(0.1, float("nan"), 0.165, 0.22, 0.22, 0.21, 0.03)
+    assert HomingConfig().seek_torque_nm == 0.40
+
+
+def test_a_family_of_ones_own_reads_its_file_the_same_way():
+    """A family from outside declares its file as a ``devices.DeviceFile`` schema: the shared
+    [[joints]], its own keys, the same messages."""
+    import tomllib
+
+    from tests.devices.fake_family import PARAMS_TOML, XYStage
+
+    params = tomllib.loads(PARAMS_TOML.format(family="xy_stage"))
+    assert XYStage.from_params(params).joint_limits == ((-0.1, 0.1), (-0.1, 0.1))
+    with pytest.raises(DeviceError, match=r"^stage_gain must be a number, got 'fast'$"):
+        XYStage.from_params({**params, "stage_gain": "fast"})
+    with pytest.raises(DeviceError, match=r"^joints must be 2 \[\[joints\]\] tables, got 1$"):
+        XYStage.from_params({**params, "joints": params["joints"][:1]})
+    with pytest.raises(DeviceError, match=r"^stage_gian is not a known key; known: family, "):
+        XYStage.from_params({**params, "stage_gian": 1.0})
 
 
 @pytest.mark.parametrize(
@@ -153,7 +193,8 @@ def test_params_reader_on_its_own():
     p = Params({"a": "long", "b": [1, 2], "c": {"d": True}}, "top")
     with pytest.raises(ParamError, match=r"^top\.a must be a number, got 'long'$") as info:
         p.number("a")
-    assert info.value.key == "top.a"
+    assert info.value.path == "top.a"  # ParamError is protocol.schema.SchemaError
+    assert info.value.problem == "must be a number, got 'long'"
     assert p.numbers("b", 2) == (1.0, 2.0)
     with pytest.raises(ParamError, match=r"^top\.c\.d must be a number, got true$"):
         p.table_of("c").number("d")

@@ -459,10 +459,29 @@ def test_plant_parameter_errors_name_the_file(tmp_path):
     with pytest.raises(PlantParamsError, match=r"short\.toml: \[\[joints\]\] needs 2 entries"):
         load_plant_params(device, short)
     negative = write(tmp_path, "[revolute]\ninertia = -1.0\n", "neg.toml")
-    with pytest.raises(PlantParamsError, match=r"neg\.toml: revolute\.inertia must be positive"):
+    with pytest.raises(
+        PlantParamsError, match=r"neg\.toml: revolute\.inertia must be a number > 0, got -1\.0$"
+    ):
         load_plant_params(device, negative)
     with pytest.raises(PlantParamsError, match="does not exist"):
         load_plant_params(device, tmp_path / "missing.toml")
+
+
+def test_the_plant_section_names_the_key_the_bound_and_the_value():
+    device = FakeArm()
+    cases = [
+        ({"hand": {"stifness": 1.0}}, r"hand\.stifness is not a known key; known: stiffness, "),
+        ({"hand": {"max_force_n": -1.0}}, r"hand\.max_force_n must be a number > 0, got -1\.0$"),
+        ({"hand": {"damping": [1.0, "x"]}}, r"hand\.damping\[1\] must be a number, got 'x'$"),
+        ({"stops": {"frequency_hz": True}}, r"stops\.frequency_hz must be a number, got true$"),
+        ({"integration": {"step_s": 2e-3}}, r"integration\.step_s 0\.002 s is too coarse"),
+        ({"revolute": {"armature": 1e-6, "rotor_inertia_kgm2": 1e-6}}, r"revolute\.armature and "),
+        ({"wall_push": {"axis": 2}}, r"wall_push\.axis must be a task axis index 0\.\.1, got 2$"),
+        ({"bogus": {}}, r": bogus is not a known key; known: integration, stops, hand, "),
+    ]
+    for data, message in cases:
+        with pytest.raises(PlantParamsError, match=r"^<t>: " + message.lstrip(": ")):
+            plant_params_from_dict(data, device, "<t>")
 
 
 def test_an_unknown_device_gets_the_default_parameters():
