@@ -14,8 +14,10 @@ status reports them, but drive nothing, and their decoders read zero.
 
 Time is passed in: ``advance(now)`` runs the plant, the amplifiers' I^2 t models and the
 current-monitor filters up to ``now``; the first call starts the clock (or pass ``start_s``).
-A new command takes effect from the plant's next sub-step. Plain floats and tuples on the
-per-packet path.
+A new command takes effect from the plant's next sub-step. The inputs are converted once per
+instant: the first ``read_counts`` (``read_adc``) after the board moved latches the decoders
+(converts the ADC), and further reads until it moves again return the same values, as the
+firmware's ``BoardLike`` says. Plain floats and tuples on the per-packet path.
 """
 
 from __future__ import annotations
@@ -24,6 +26,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Protocol, runtime_checkable
 
 from das_emulator.hardware.adc import (
     GRIPPER_DEFAULT_V,
@@ -39,6 +42,7 @@ from das_emulator.plant.kinds import DEFAULT_PLANT, make_plant
 from das_emulator.plant.operator import DEFAULT_OPERATOR, Operator, make_operator
 from das_emulator.plant.params import PlantParams, load_plant_params
 from devices.base import DeviceModel
+from devices.pantograph import WorkspaceRectangle
 from devices.registry import DEFAULT_DEVICE, load_device
 from protocol.errors import ConfigurationError
 
@@ -102,12 +106,19 @@ class _OffsetDecoders(QuadratureDecoders):
         self._zero = [-o for o in offsets]
 
 
+@runtime_checkable
+class _Walled(Protocol):
+    """A device whose tip moves in a mechanically limited rectangle (the Pantograph's)."""
+
+    workspace: WorkspaceRectangle
+
+
 def _workspace_of(device: DeviceModel) -> tuple[float, float, float, float] | None:
     """The device's mechanically limited rectangle (x_left, x_right, y_bottom, y_top, m) for
     the ``edges`` operator, or None (a device without one)."""
-    ws = getattr(device, "workspace", None)
-    if ws is None or not hasattr(ws, "x_left_m"):
+    if not (isinstance(device, _Walled) and isinstance(device.workspace, WorkspaceRectangle)):
         return None
+    ws = device.workspace
     return (ws.x_left_m, ws.x_right_m, ws.y_bottom_m, ws.y_top_m)
 
 
@@ -192,6 +203,9 @@ class Board:
             BOARD_CHANNELS, cfg.adc.current_monitor_filter_tau_s
         )
         self._last_s: float | None = None
+        #: the inputs as latched since the board last moved (None: to be read afresh)
+        self._counts: tuple[int, int, int, int] | None = None
+        self._adc_codes: tuple[int, ...] | None = None
         if start_s is not None:
             self.advance(start_s)
 
@@ -223,12 +237,14 @@ class Board:
         last = self._last_s
         if last is None:
             self._last_s = now
+            self._moved()
             self.plant.advance(now)
             return
         dt = now - last
         if not dt > 0.0:  # time stands still, runs back or is NaN
             return
         self._last_s = now
+        self._moved()
         self.plant.advance(now)
         amps = self.amplifiers
         self.current_monitor.advance(dt, [a.output_current_a for a in amps])
@@ -238,6 +254,11 @@ class Board:
                 changed = True
         if changed:
             self._push_torques()
+
+    def _moved(self) -> None:
+        """The plant, the filters and the operator move on: the inputs must be read afresh."""
+        self._counts = None
+        self._adc_codes = None
 
     @property
     def time_s(self) -> float | None:
@@ -297,7 +318,8 @@ class Board:
     @property
     def clamped(self) -> bool:
         """At least one channel's command exceeded its current limit and was clamped."""
-        return any(a.clamped for a in self.amplifiers)
+        a0, a1, a2, a3 = self.amplifiers  # read per sample: no generator
+        return a0.clamped or a1.clamped or a2.clamped or a3.clamped
 
     @property
     def folding_back_channels(self) -> tuple[bool, ...]:
@@ -306,7 +328,8 @@ class Board:
     @property
     def folding_back(self) -> bool:
         """At least one amplifier's I^2 t model is folding its output back."""
-        return any(a.folding_back for a in self.amplifiers)
+        a0, a1, a2, a3 = self.amplifiers
+        return a0.folding_back or a1.folding_back or a2.folding_back or a3.folding_back
 
     @property
     def thermal_load(self) -> tuple[float, ...]:
@@ -355,14 +378,19 @@ class Board:
     # ---- inputs -------------------------------------------------------------------------
 
     def read_counts(self) -> tuple[int, int, int, int]:
-        """The four 16-bit decoder registers at the plant's present position."""
-        self.decoders.sample(self.plant.joint_positions)
-        return self.decoders.read()
+        """The four 16-bit decoder registers at the plant's present position (latched by the
+        first read since the board moved)."""
+        counts = self._counts
+        if counts is None:
+            self.decoders.sample(self.plant.joint_positions)
+            counts = self._counts = self.decoders.read()
+        return counts
 
     def reset_counters(self) -> None:
         """The push-button: the present position reads zero from now on."""
         self.decoders.sample(self.plant.joint_positions)
         self.decoders.reset()
+        self._counts = self.decoders.read()
 
     def adc_volts(self) -> tuple[float, ...]:
         """The eight ADC input voltages (before conversion)."""
@@ -376,8 +404,12 @@ class Board:
         return tuple(volts)
 
     def read_adc(self) -> tuple[int, ...]:
-        """The eight MAX1203 codes (12 bits)."""
-        return self.adc.convert(self.adc_volts())
+        """The eight MAX1203 codes (12 bits; converted by the first read since the board
+        moved)."""
+        codes = self._adc_codes
+        if codes is None:
+            codes = self._adc_codes = self.adc.convert(self.adc_volts())
+        return codes
 
     # ---- for tests and the dashboard ----------------------------------------------------
 

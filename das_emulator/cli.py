@@ -21,14 +21,13 @@ from __future__ import annotations
 
 import argparse
 import asyncio
-import contextlib
 import gc
 import ipaddress
 import json
 import math
-import signal
 import socket
 import sys
+from collections.abc import Callable
 
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S, BoxFirmware, FirmwareConfig
 from das_emulator.plant.kinds import DEFAULT_PLANT, PLANT_KINDS, resolve_plant_kind
@@ -36,7 +35,6 @@ from das_emulator.profiles import PROFILES
 from das_emulator.servers import (
     DEFAULT_MAX_MGMT_CONNECTIONS,
     DEFAULT_MGMT_IDLE_TIMEOUT_S,
-    MAX_PORT,
     BoxEmulator,
     bind_error,
     clock,
@@ -47,9 +45,9 @@ from protocol.management import (
     MAX_WATCHDOG_TIMEOUT_S,
     MIN_WATCHDOG_TIMEOUT_S,
 )
-from runtime.aio import loop_name, run
+from runtime.aio import loop_name, run, stop_on_signals
 from runtime.exits import exit_status
-from runtime.options import add_packet_size_arguments, add_realtime_argument
+from runtime.options import MAX_PORT, add_packet_size_arguments, add_realtime_argument
 from runtime.realtime import set_process_realtime, spinning_refusal
 from runtime.secrets import read_secret_file
 
@@ -113,26 +111,26 @@ def positive_int(text: str) -> int:
     return n
 
 
-def non_negative_number(text: str) -> float:
-    """argparse type: a finite number >= 0."""
+def _finite(text: str, ok: Callable[[float], bool], words: str) -> float:
+    """``text`` as a finite number that is ``ok``; argparse's error saying it is not ``words``
+    otherwise."""
     try:
         x = float(text)
     except ValueError:
         x = math.nan
-    if not (math.isfinite(x) and x >= 0):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a finite number >= 0")
+    if not (math.isfinite(x) and ok(x)):
+        raise argparse.ArgumentTypeError(f"{text!r} is not {words}")
     return x
+
+
+def non_negative_number(text: str) -> float:
+    """argparse type: a finite number >= 0."""
+    return _finite(text, lambda x: x >= 0, "a finite number >= 0")
 
 
 def positive_seconds(text: str) -> float:
     """argparse type: a positive, finite number of seconds."""
-    try:
-        s = float(text)
-    except ValueError:
-        s = math.nan
-    if not (math.isfinite(s) and s > 0):
-        raise argparse.ArgumentTypeError(f"{text!r} is not a positive number of seconds")
-    return s
+    return _finite(text, lambda x: x > 0, "a positive number of seconds")
 
 
 def is_loopback(host: str) -> bool:
@@ -304,16 +302,16 @@ async def serve(args: argparse.Namespace) -> dict:
         start_s=clock(),
         plant=args.plant,
         keep_up=True,
-        encoder_offsets=getattr(args, "encoder_offsets", None),
-        encoder_noise_counts=getattr(args, "encoder_noise", 0.0),
-        backlash=getattr(args, "backlash", 0.0),
-        encoder_seed=getattr(args, "encoder_noise_seed", 0),
+        encoder_offsets=args.encoder_offsets,
+        encoder_noise_counts=args.encoder_noise,
+        backlash=args.backlash,
+        encoder_seed=args.encoder_noise_seed,
     )
     plant_kind = resolve_plant_kind(args.plant, board.device)
     config = FirmwareConfig(
         rx_bytes=args.rx_bytes, tx_bytes=args.tx_bytes, watchdog_timeout_s=args.watchdog_ms / 1e3
     )
-    secret = getattr(args, "secret", None)
+    secret = args.secret
     firmware = BoxFirmware(board, config, profile=args.profile, start_time=clock(), secret=secret)
     box = BoxEmulator(
         firmware,
@@ -324,25 +322,24 @@ async def serve(args: argparse.Namespace) -> dict:
     ep = await box.start(args.host, args.port, args.mgmt_port)
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError):
-            loop.add_signal_handler(sig, stop.set)
-    print(
-        f"das-emulator listening: data udp+tcp {ep.host}:{ep.data_port}, management tcp "
-        f"{ep.host}:{ep.mgmt_port} (device {args.device}, plant {plant_kind}, "
-        f"operator {args.operator}, "
-        f"profile {args.profile}, watchdog {args.watchdog_ms:g} ms, "
-        f"{'claims need the secret' if secret is not None else 'no secret'}, {loop_name(loop)}"
-        + (f", real-time priority {args.realtime}" if getattr(args, "realtime", None) else "")
-        + ")",
-        flush=True,
-    )
-    gc.collect()
-    gc.freeze()  # start-up's objects are never scanned again: shorter collector pauses
-    try:
-        await stop.wait()
-    finally:
-        await box.close()
+    with stop_on_signals(stop.set):  # SIGINT, SIGTERM: stop, zero the outputs, summarise
+        try:
+            print(
+                f"das-emulator listening: data udp+tcp {ep.host}:{ep.data_port}, management "
+                f"tcp {ep.host}:{ep.mgmt_port} (device {args.device}, plant {plant_kind}, "
+                f"operator {args.operator}, "
+                f"profile {args.profile}, watchdog {args.watchdog_ms:g} ms, "
+                f"{'claims need the secret' if secret is not None else 'no secret'}, "
+                f"{loop_name(loop)}"
+                + (f", real-time priority {args.realtime}" if args.realtime else "")
+                + ")",
+                flush=True,
+            )
+            gc.collect()
+            gc.freeze()  # start-up's objects are never scanned again: shorter collector pauses
+            await stop.wait()
+        finally:
+            await box.close()
     status = firmware.status(clock())
     return {
         "uptime_s": round(status.uptime_s, 3),

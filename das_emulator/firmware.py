@@ -38,7 +38,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Hashable
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from typing import Protocol
 
 from das_emulator.profiles import ReplyPacer, TimingProfile, get_profile
@@ -53,8 +53,6 @@ from protocol.layouts import (
     sample_layout,
 )
 from protocol.management import (
-    COUNTER_NAMES,
-    MGMT_COUNTER_NAMES,
     MODE_LOCKSTEP,
     MODE_STREAM,
     PROTOCOL_VERSION,
@@ -69,9 +67,9 @@ from protocol.management import (
     GetStatus,
     Hello,
     HelloReply,
+    Message,
     ReadAdc,
     Release,
-    Request,
     ResetCounters,
     Response,
     Status,
@@ -82,6 +80,7 @@ from protocol.management import (
     normalise_secret,
 )
 from protocol.sequence import seq_diff
+from runtime.options import Transport
 
 #: default watchdog timeout: 20 ms, about 20 lost cycles at 1 kHz (libfranka's limit)
 DEFAULT_WATCHDOG_TIMEOUT_S = 0.020
@@ -89,13 +88,43 @@ DEFAULT_STREAM_RATE_HZ = 1000.0
 
 
 class BoardLike(Protocol):
-    """What the firmware needs of the hardware (``das_emulator.board.Board``)."""
+    """What the firmware needs of the hardware: all of it (``das_emulator.board.Board``;
+    ``host.testing.FakeBoard`` for pure tests).
 
-    commanded_current_a: tuple[float, ...]
-    output_current_a: tuple[float, ...]
-    clamped: bool
-    folding_back: bool
-    current_limit_a: tuple[float, ...]
+    The inputs are converted once per instant: ``read_counts`` and ``read_adc`` at an instant
+    the board has not been advanced from since a first read return what that read latched
+    (a reset of the counters in between still shows), so that the firmware can latch the
+    next sample's inputs off the critical path (``BoxFirmware.after_reply``) and the sample
+    only copies them.
+    """
+
+    @property
+    def device_name(self) -> str | None:
+        """The device's name as ``hello_reply`` reports it (None: the board does not know)."""
+        ...
+
+    @property
+    def commanded_current_a(self) -> tuple[float, ...]:
+        """Per channel: gain x applied volts (A)."""
+        ...
+
+    @property
+    def output_current_a(self) -> tuple[float, ...]:
+        """Per channel: what reaches the motor (A)."""
+        ...
+
+    @property
+    def clamped(self) -> bool:
+        """A channel's command exceeded its current limit."""
+        ...
+
+    @property
+    def folding_back(self) -> bool:
+        """An amplifier's I^2 t model folds its output back."""
+        ...
+
+    @property
+    def current_limit_a(self) -> tuple[float, ...]: ...
 
     def advance(self, now: float) -> None: ...
     def apply_volts(
@@ -108,6 +137,10 @@ class BoardLike(Protocol):
     def adc_volts(self) -> tuple[float, ...]: ...
     def set_current_limits(self, limits_a: tuple[float, ...]) -> None:
         """Raises ``ConfigurationError`` (a ValueError) for a limit out of range."""
+        ...
+
+    def plant_counters(self) -> dict[str, float]:
+        """The physics' counters (``status_reply.plant``; empty for a board without one)."""
         ...
 
 
@@ -149,7 +182,7 @@ class Reply:
 
     data: bytes
     peer: Hashable
-    transport: str
+    transport: Transport
     send_at: float
 
 
@@ -173,7 +206,15 @@ class Counters:
     samples_sent: int = 0
 
     def as_dict(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in COUNTER_NAMES}
+        """The counters by name, in the order of ``COUNTER_NAMES``."""
+        return {
+            "valid": self.valid,
+            "malformed": self.malformed,
+            "foreign": self.foreign,
+            "late": self.late,
+            "duplicate": self.duplicate,
+            "samples_sent": self.samples_sent,
+        }
 
 
 @dataclass(slots=True)
@@ -193,7 +234,17 @@ class ManagementCounters:
     not_authorized: int = 0
 
     def as_dict(self) -> dict[str, int]:
-        return {name: getattr(self, name) for name in MGMT_COUNTER_NAMES}
+        """The counters by name, in the order of ``MGMT_COUNTER_NAMES``."""
+        return {
+            "accepted": self.accepted,
+            "open": self.open,
+            "refused": self.refused,
+            "idle_closed": self.idle_closed,
+            "truncated": self.truncated,
+            "malformed": self.malformed,
+            "too_large": self.too_large,
+            "not_authorized": self.not_authorized,
+        }
 
 
 @dataclass(slots=True)
@@ -204,7 +255,17 @@ class _Owner:
     peer: Hashable | None = None
     session: Session | None = None
     data_port: int | None = None
-    transport: str = "udp"
+    transport: Transport = "udp"
+
+
+@dataclass(frozen=True, slots=True)
+class _Pending:
+    """With ``defer_plant``: a command answered but not applied yet, the owner it came from
+    and when it came."""
+
+    volts: tuple[float, ...]
+    owner: _Owner
+    at: float
 
 
 class BoxFirmware:
@@ -212,9 +273,9 @@ class BoxFirmware:
 
     ``config`` is the start-up configuration: the box returns to it (and to its start-up
     current limits) whenever it is released or its owner is lost. ``device_name`` is what
-    ``hello_reply`` reports as the device; by default the board's ``device_name`` (None for a
-    board that does not know it). ``secret`` (bytes or str, ``normalise_secret``): claims
-    must then carry the MAC of the session's nonce, and no data sender owns the box unclaimed.
+    ``hello_reply`` reports as the device; by default the board's ``device_name``.
+    ``secret`` (bytes or str, ``normalise_secret``): claims must then carry the MAC of the
+    session's nonce, and no data sender owns the box unclaimed.
     """
 
     def __init__(
@@ -235,9 +296,7 @@ class BoxFirmware:
         #: data port 0, which no sender has, so every data packet is foreign until a claim
         self._locked = Session("nobody (the box needs an authorised claim)")
         self.box_name = box_name
-        self.device_name = (
-            device_name if device_name is not None else getattr(board, "device_name", None)
-        )
+        self.device_name = device_name if device_name is not None else board.device_name
         self.profile = get_profile(profile) if isinstance(profile, str) else profile
         #: when True, a command is answered first: the adapter calls ``after_reply`` right
         #: after sending the reply, which applies it and advances the simulation of the
@@ -311,23 +370,16 @@ class BoxFirmware:
     # ---- real-time path -----------------------------------------------------------------
     # With ``defer_plant`` (the servers) the sample goes out first and whatever it does not
     # need follows in ``after_reply``: the command reaches the DAC and the amplifiers, the
-    # plant catches up, the next sample's ADC reading is converted. The sample is the box as
-    # the command found it: counts and ADC at the plant's last advance (it does not move
-    # until ``after_reply``), status bits as of the commands applied so far, so that a
-    # command's own clamping shows from the next sample; a fault it latches shows at once.
+    # plant catches up, the next sample's counts and ADC reading are latched. The sample is
+    # the box as the command found it: counts and ADC at the plant's last advance (it does
+    # not move until ``after_reply``), status bits as of the commands applied so far, so that
+    # a command's own clamping shows from the next sample; a fault it latches shows at once.
 
-    #: with ``defer_plant``: the command received but not applied yet (volts, owner, time)
-    _pending: tuple | None = None
-    #: the board time ``after_reply`` prepared the next sample at (None: nothing prepared),
-    #: the decoders it latched there (a board that exposes them) and the ADC codes
-    _prepared_at: float | None = None
-    _latched = None
-    _adc: tuple[int, ...] | None = None
-    #: the board's four amplifiers, for the status bits (a board that exposes them)
-    _amps: tuple | None = None
+    #: with ``defer_plant``: the command received but not applied yet
+    _pending: _Pending | None = None
 
     def handle_command(
-        self, data: bytes, sender: Hashable, transport: str, now: float
+        self, data: bytes, sender: Hashable, transport: Transport, now: float
     ) -> Reply | None:
         """One datagram or frame from the data port. Returns the sample to send, if any."""
         if self._pending is not None:  # an adapter that has not called after_reply yet
@@ -391,7 +443,7 @@ class BoxFirmware:
             if is_zero and owner.session is None:
                 self._clear_fault()  # raw box: all-zero commands leave the fault, no step
         elif defer:
-            self._pending = (volts, owner, now)  # applied by after_reply
+            self._pending = _Pending(volts, owner, now)  # applied by after_reply
         else:
             board.apply_volts(volts, now)
 
@@ -408,29 +460,26 @@ class BoxFirmware:
             self._apply_pending()
         board = self.board
         board.advance(now)
-        # The plant stands still until the next advance: latch its position now, so that
-        # the next sample only reads the registers (a reset of the counters in between
-        # still shows), and convert the ADC. A board without a clock: nothing prepared.
-        at = self._prepared_at = getattr(board, "time_s", None)
-        if at is None:
-            return
-        decoders = self._latched = getattr(board, "decoders", None)
-        if decoders is not None:
-            board.read_counts()
-        self._adc = board.read_adc() if self._rx_values > 7 else None
-        amps = getattr(board, "amplifiers", None)
-        self._amps = amps if isinstance(amps, tuple) and len(amps) == 4 else None
+        # The plant stands still until the next advance, and the board converts its inputs
+        # once per instant (``BoardLike``): read them now, and the next sample only copies
+        # what was latched here (or reads afresh if the board moved in between).
+        board.read_counts()
+        if self._rx_values > 7:
+            board.read_adc()
 
     def _apply_pending(self) -> None:
-        volts, owner, at = self._pending
+        pending = self._pending
+        if pending is None:
+            return
         self._pending = None
+        owner = pending.owner
         # not if a fault was latched, or the owner changed, since the command came in
         if self.fault is None and owner is self._owner and owner.peer is not None:
-            self.board.apply_volts(volts, at, advance=False)
+            self.board.apply_volts(pending.volts, pending.at, advance=False)
 
-    def _reply(self, sample: bytes, sender: Hashable, transport: str, now: float) -> Reply:
+    def _reply(self, sample: bytes, sender: Hashable, transport: Transport, now: float) -> Reply:
         send_at = now
-        model = self.profile.udp if transport == "udp" else self.profile.tcp
+        model = self.profile.model(transport)
         if model is not None:
             key = (sender, transport)
             pacer = self._pacers.get(key)
@@ -444,17 +493,10 @@ class BoxFirmware:
         fault = self.fault
         if fault is not None:
             bits = _FAULT_BITS if fault.code == FaultCode.WATCHDOG else _FAULT_BIT
-        amps = self._amps
-        if amps is not None:  # the four amplifiers read directly: what board.clamped does
-            a0, a1, a2, a3 = amps
-            clamped = a0.clamped or a1.clamped or a2.clamped or a3.clamped
-            folding = a0.folding_back or a1.folding_back or a2.folding_back or a3.folding_back
-        else:
-            board = self.board
-            clamped, folding = board.clamped, board.folding_back
-        if clamped:
+        board = self.board
+        if board.clamped:
             bits |= _CLAMPED_BIT
-        if folding:
+        if board.folding_back:
             bits |= _FOLDBACK_BIT
         if self.config.mode == MODE_STREAM:
             bits |= _STREAM_BIT
@@ -462,10 +504,7 @@ class BoxFirmware:
 
     def _sample_bytes(self, now: float) -> bytes:
         board = self.board
-        at = self._prepared_at
-        prepared = at is not None and at == board.time_s  # the board has not moved since
-        latched = self._latched
-        counts = latched.read() if prepared and latched is not None else board.read_counts()
+        counts = board.read_counts()  # what after_reply latched, unless the board moved since
         n = self._rx_values
         self.counters.samples_sent += 1
         if n == 4:
@@ -480,10 +519,7 @@ class BoxFirmware:
         status = self._status_bits()
         if n == 7:
             return self._rx_pack(*counts, seq, stamp, status)
-        adc = self._adc if prepared else None
-        if adc is None:
-            adc = board.read_adc()
-        return self._rx_pack(*counts, seq, stamp, status, *adc[: n - 7])
+        return self._rx_pack(*counts, seq, stamp, status, *board.read_adc()[: n - 7])
 
     def poll(self, now: float) -> None:
         """Timer tick: advance the plant and run the watchdog."""
@@ -539,8 +575,9 @@ class BoxFirmware:
 
     # ---- management ---------------------------------------------------------------------
 
-    def handle_request(self, request: Request, session: Session, now: float) -> Response:
-        """One management request; returns its response (never raises for a bad request)."""
+    def handle_request(self, request: Message, session: Session, now: float) -> Response:
+        """One management request; returns its response (never raises for a bad request; a
+        message that is no request is answered UNKNOWN_MESSAGE)."""
         if isinstance(request, Hello):
             try:
                 check_version(PROTOCOL_VERSION, request.version, we="box", they=request.client)
@@ -621,13 +658,21 @@ class BoxFirmware:
         return ErrorReply(ErrorCode.NOT_AUTHORIZED, f"claim not authorized: {why}")
 
     def _configure(self, req: Configure, now: float) -> Response:
-        updates = {
-            k: getattr(req, k)
-            for k in ("rx_bytes", "tx_bytes", "mode", "stream_rate_hz", "watchdog_timeout_s")
-            if getattr(req, k) is not None
-        }
+        c = self.config
         try:
-            config = replace(self.config, **updates)
+            config = FirmwareConfig(  # what the request leaves out stays as it is
+                rx_bytes=c.rx_bytes if req.rx_bytes is None else req.rx_bytes,
+                tx_bytes=c.tx_bytes if req.tx_bytes is None else req.tx_bytes,
+                mode=c.mode if req.mode is None else req.mode,
+                stream_rate_hz=(
+                    c.stream_rate_hz if req.stream_rate_hz is None else req.stream_rate_hz
+                ),
+                watchdog_timeout_s=(
+                    c.watchdog_timeout_s
+                    if req.watchdog_timeout_s is None
+                    else req.watchdog_timeout_s
+                ),
+            )
             if req.current_limit_a is not None:
                 self.board.set_current_limits(tuple(req.current_limit_a))
         except ValueError as exc:  # ConfigurationError, or any board's refusal of the limits

@@ -33,6 +33,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 from protocol.errors import ConfigurationError
+from runtime.options import Transport
 
 #: SPBS paper, Table 3 (Linux UDP) and Table 2 (Windows XP TCP): (rx, tx) -> mean rate in Hz
 TABLE3_UDP_LINUX_HZ: dict[tuple[int, int], float] = {
@@ -98,10 +99,10 @@ class TimingProfile:
     udp: PeriodModel | None
     tcp: PeriodModel | None
 
-    def model(self, transport: str) -> PeriodModel | None:
+    def model(self, transport: Transport) -> PeriodModel | None:
         return self.udp if transport == "udp" else self.tcp
 
-    def hold_s(self, transport: str, payload_bytes: int) -> float:
+    def hold_s(self, transport: Transport, payload_bytes: int) -> float:
         """The hold of a reply over ``transport`` for ``payload_bytes`` (0.0: at once)."""
         model = self.model(transport)
         return 0.0 if model is None else model.hold_s(payload_bytes)

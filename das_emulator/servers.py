@@ -32,7 +32,7 @@ import os
 import socket
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Hashable
 from dataclasses import dataclass
 
 from das_emulator.firmware import BoxFirmware, Reply, Session
@@ -45,6 +45,7 @@ from protocol.errors import (
 )
 from protocol.framing import FrameReassembler, LengthPrefixedReassembler
 from protocol.management import UNSOLICITED_ID, ErrorReply, decode_body, encode_message
+from runtime.options import MAX_PORT, Transport, check_port
 
 #: a hold below this is waited out in the handler, spinning: loop timers have ~1 ms grain and
 #: a sleep overshoots by 50 us to 1 ms here, which would add to the box's time; a longer hold
@@ -54,8 +55,6 @@ _SPIN_BELOW_S = 0.002
 #: watchdog's timer is set this much early and its last stretch spun
 _TIMER_GRAIN_S = 0.001
 clock = time.monotonic
-#: the largest port number
-MAX_PORT = 65535
 #: how many times port 0 is retried when the kernel hands out a port taken for the other
 #: protocol (or the one above it, for management)
 _FREE_PORT_ATTEMPTS = 20
@@ -77,21 +76,11 @@ class AddressError(BindError, ConfigurationError):
     """An address that cannot be bound as given: unknown, not this machine's, or forbidden."""
 
 
-def check_port(what: str, port: object) -> int:
-    """``port`` if it is a port number (0..65535, 0 = any free one); ``ConfigurationError``
-    otherwise."""
-    if isinstance(port, bool) or not isinstance(port, int) or not 0 <= port <= MAX_PORT:
-        raise ConfigurationError(
-            f"{what} {port!r} is not a port number (0..{MAX_PORT}; 0 picks a free one)"
-        )
-    return port
-
-
 def _address_text(host: str, port: int) -> str:
     return f"[{host}]:{port}" if ":" in host else f"{host}:{port}"
 
 
-def bind_error(exc: OSError, what: str, proto: str, host: str, port: int) -> BindError:
+def bind_error(exc: OSError, what: str, proto: Transport, host: str, port: int) -> BindError:
     """The one-line error for a failed bind of the ``what`` port (``proto`` host:port)."""
     where = f"cannot bind the {what} port ({proto} {_address_text(host, port)})"
     if isinstance(exc, socket.gaierror):
@@ -130,13 +119,12 @@ def _send_paced(
         send(reply.data, *args)
         return False
     if delay < _SPIN_BELOW_S:
-        caught_up = box is not None
-        if caught_up:
+        if box is not None:
             box.catch_up(send_at)
         while clock() < send_at:
             pass
         send(reply.data, *args)
-        return caught_up
+        return box is not None
     loop = asyncio.get_running_loop()
 
     def later() -> None:
@@ -150,9 +138,10 @@ def _send_paced(
 
 
 class DataUDP(asyncio.DatagramProtocol):
+    transport: asyncio.DatagramTransport  # from connection_made
+
     def __init__(self, box: BoxEmulator) -> None:
         self.box = box
-        self.transport: asyncio.DatagramTransport | None = None
 
     def connection_made(self, transport) -> None:  # type: ignore[override]
         self.transport = transport
@@ -169,9 +158,10 @@ class DataUDP(asyncio.DatagramProtocol):
 
 
 class DataTCP(asyncio.Protocol):
+    transport: asyncio.Transport  # from connection_made
+
     def __init__(self, box: BoxEmulator) -> None:
         self.box = box
-        self.transport: asyncio.Transport | None = None
         self.peer = None
         self.frames = FrameReassembler(box.firmware.config.tx_bytes)
 
@@ -241,9 +231,10 @@ class Management(asyncio.Protocol):
     not read its replies, its requests are not read either. Every case is counted in the
     firmware's ``mgmt_counters``."""
 
+    transport: asyncio.Transport  # from connection_made
+
     def __init__(self, box: BoxEmulator) -> None:
         self.box = box
-        self.transport: asyncio.Transport | None = None
         self.frames = LengthPrefixedReassembler()
         self.session: Session | None = None
         self._idle: asyncio.TimerHandle | None = None
@@ -377,7 +368,7 @@ class BoxEmulator:
         self._spinner: threading.Thread | None = None
         self._spin_stop = threading.Event()
         self._udp_sock: socket.socket | None = None
-        self.tcp_peers: dict = {}
+        self.tcp_peers: dict[Hashable, DataTCP] = {}
         self.mgmt_connections: set[Management] = set()
         self._udp: asyncio.DatagramTransport | None = None
         self._servers: list[asyncio.base_events.Server] = []
@@ -413,7 +404,7 @@ class BoxEmulator:
                 now = clock()
                 reply = firmware.handle_command(data, addr, "udp", now)
             held = reply is not None and reply.send_at > clock()
-            if held:  # a timing profile's hold: the plant catches up in it, then spin it out
+            if held and reply is not None:  # a profile's hold: the plant catches up, then spin
                 with lock:
                     firmware.after_reply(reply.send_at)
                 while clock() < reply.send_at:
@@ -432,9 +423,9 @@ class BoxEmulator:
         management on ``mgmt_port`` (default port + 1; 0 for any). ``BindError`` (or its
         ``AddressError``) when an address cannot be bound, ``ConfigurationError`` for a port
         that is not a port number."""
-        check_port("data port", port)
+        check_port(port, "data port", allow_zero=True)
         if mgmt_port is not None:
-            check_port("management port", mgmt_port)
+            check_port(mgmt_port, "management port", allow_zero=True)
             if mgmt_port == port != 0:
                 raise ConfigurationError(
                     f"the management port must differ from the data port ({port})"
@@ -536,15 +527,18 @@ class BoxEmulator:
                     pass
 
     def _send_stream(self, reply: Reply) -> None:
-        if reply.transport == "udp" and self._udp is not None:
-            self._udp.sendto(reply.data, reply.peer)
-        elif reply.transport == "udp" and self._udp_sock is not None:
-            with contextlib.suppress(OSError):
-                self._udp_sock.sendto(reply.data, reply.peer)
-        else:
-            conn = self.tcp_peers.get(reply.peer)
+        peer = reply.peer
+        if reply.transport == "tcp":
+            conn = self.tcp_peers.get(peer)
             if conn is not None:
                 conn.transport.write(reply.data)
+        elif not isinstance(peer, tuple):  # a UDP peer is the address it sent from
+            return
+        elif self._udp is not None:
+            self._udp.sendto(reply.data, peer)
+        elif self._udp_sock is not None:
+            with contextlib.suppress(OSError):
+                self._udp_sock.sendto(reply.data, peer)
 
     async def close(self) -> None:
         if self._timer is not None:
@@ -556,11 +550,14 @@ class BoxEmulator:
         if self._spinner is not None:
             self._spin_stop.set()
             self._spinner.join(5.0)
+        if self._udp_sock is not None:
             self._udp_sock.close()
         with self.lock:
             self.firmware.board.zero_outputs(clock())
-        for conn in [*self.tcp_peers.values(), *self.mgmt_connections]:
+        for conn in list(self.tcp_peers.values()):
             conn.transport.close()
+        for mgmt in list(self.mgmt_connections):
+            mgmt.transport.close()
         if self._udp is not None:
             self._udp.close()
         for server in self._servers:

@@ -6,6 +6,7 @@ step on both plants, and ``python -m das_emulator --operator path:...`` as a sub
 from __future__ import annotations
 
 import math
+import re
 import subprocess
 import sys
 import tomllib
@@ -22,6 +23,7 @@ from das_emulator.plant.operator import (
     ForceOperator,
     HoldOperator,
     IdleOperator,
+    OperatorSpec,
     OperatorSpecError,
     PathEvent,
     PathOperator,
@@ -30,6 +32,7 @@ from das_emulator.plant.operator import (
     has_hand_force,
     load_path_program,
     make_operator,
+    parse_operator_spec,
     raised_cosine,
 )
 from das_emulator.plant.params import PlantParams, load_plant_params
@@ -223,6 +226,48 @@ def test_a_bad_file_is_refused_naming_the_file_and_the_waypoint(tmp_path, text, 
         assert fragment in message, message
 
 
+@pytest.mark.parametrize(
+    ("text", "expected"),
+    [
+        ('name = "  "\n' + TWO, ": name must be a non-empty string, got '  '"),
+        ('device = " "\n' + TWO, ": device must be a non-empty string, got ' '"),
+        ("waypoints = 3\n", ": needs [[waypoints]] tables, each with t_s and pose, got 3"),
+        ("waypoints = [1, 2]\n", ", waypoint 1: must be a table, got 1"),
+        (TWO.replace("pose = [0.0, 0.2, 0.0]", "pose = true"), ", waypoint 2: pose must be a"),
+        (TWO.replace("pose = [0.0, 0.2, 0.0]", "pose = []"), ", waypoint 2: pose must be a"),
+        (
+            TWO.replace("pose = [0.0, 0.1, 0.0]", 'pose = "here"'),
+            ', waypoint 1: pose must be a list of numbers, one per task axis (or "start"), '
+            "got 'here'",
+        ),
+        (
+            TWO + '[[events]]\nlabel = "A"\nt_s = "soon"\n',
+            ", event 1: t_s must be a number of seconds within the program (0..1), got 'soon'",
+        ),
+        (
+            TWO + '[[events]]\nlabel = "A"\nt_s = nan\n',
+            ", event 1: t_s must be a number of seconds within the program (0..1), got nan",
+        ),
+        (TWO + '[[events]]\nlabel = " "\nt_s = 0.5\n', ", event 1: label must be a non-empty"),
+        (TWO + '[[events]]\nlabel = "A"\nt_s = 0.5\ntext = 3\n', ", event 1: text must be a"),
+        ("events = [1]\n" + TWO, ", event 1: must be a table, got 1"),
+    ],
+)
+def test_what_the_schema_finds_is_said_at_the_waypoint_or_event(tmp_path, text, expected):
+    path = write(tmp_path, text, name="bad.toml")
+    with pytest.raises(OperatorSpecError) as info:
+        load_path_program(path, task_dim=3)
+    assert str(info.value).startswith(f"path program {str(path)!r}{expected}"), str(info.value)
+
+
+def test_names_and_labels_are_read_without_their_surrounding_blanks(tmp_path):
+    text = 'name = " probe "\ndevice = " twin_pantograph "\n' + TWO
+    text += '[[events]]\nlabel = " A "\nt_s = 0.5\ntext = " as written "\n'
+    program = load_path_program(write(tmp_path, text), device="twin_pantograph")
+    assert (program.name, program.device) == ("probe", "twin_pantograph")
+    assert program.events == (PathEvent("A", 0.5, " as written "),)
+
+
 def test_without_a_task_dimension_every_pose_has_as_many_values_as_the_first(tmp_path):
     path = write(tmp_path, waypoints((0, [0.0, 0.1]), (1, [0.0, 0.2]), (2, [0.0, 0.1, 0.0])))
     with pytest.raises(OperatorSpecError, match=r"waypoint 3: pose has 3 values, the first"):
@@ -407,6 +452,40 @@ def test_a_program_file_given_by_path_is_read(tmp_path, params):
     operator = make_operator(f"path:{path}", 3, params.wall_push, device="twin_pantograph")
     assert isinstance(operator, PathOperator)
     assert operator.program.name == "probe"
+
+
+# ---- the --operator text ----------------------------------------------------------------------
+
+
+@pytest.mark.parametrize(
+    ("text", "spec"),
+    [
+        (" idle ", OperatorSpec("idle")),
+        ("wall-push", OperatorSpec("wall-push")),
+        ("release:2.5", OperatorSpec("release", seconds=2.5)),
+        ("replay: push.csv", OperatorSpec("replay", file="push.csv")),
+        ("path:insertion", OperatorSpec("path", file="insertion")),
+        ("force:0,2,0@0.1", OperatorSpec("force", seconds=0.1, force=(0.0, 2.0, 0.0))),
+    ],
+)
+def test_the_operator_text_is_parsed_without_building_anything(text, spec):
+    assert parse_operator_spec(text, 3) == spec
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("release:-1", "release needs seconds >= 0"),
+        ("release:inf", "release needs seconds >= 0"),
+        ("replay:", "replay needs a file"),
+        ("path: ", "path needs a program"),
+        ("sideways", "unknown operator 'sideways'; choose one of idle, hold, wall-push"),
+        (3, "operator must be a name, got 3"),
+    ],
+)
+def test_a_bad_operator_text_is_refused(text, fragment):
+    with pytest.raises(OperatorSpecError, match=re.escape(fragment)):
+        parse_operator_spec(text, 3)
 
 
 # ---- the force operator ----------------------------------------------------------------------

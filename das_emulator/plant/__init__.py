@@ -1,8 +1,11 @@
 """The emulated device's physics: the multibody simulation (``multibody``, MuJoCo models
 written by ``models`` from each device's parameter file), the per-joint plant (``mechanism``,
-``--plant simple``), their parameters (``params``: the file's ``[plant]`` section) and the
-operator's hand (``operator``). It knows nothing of packets."""
+``--plant simple``), what the two share (``base``: the clock and the operator's stepping),
+their parameters (``params``: the file's ``[plant]`` section) and the operator's hand
+(``operator``; its ``--operator`` text: ``operator_spec``; its files: ``path_program``,
+``replay_file``). It knows nothing of packets."""
 
+from das_emulator.plant.base import OperatedPlant
 from das_emulator.plant.kinds import PLANT_KINDS, make_plant
 from das_emulator.plant.mechanism import Plant
 from das_emulator.plant.models import build_model, build_spec, register_plant_model
@@ -13,10 +16,15 @@ from das_emulator.plant.operator import (
     HoldOperator,
     IdleOperator,
     Operator,
+    OperatorSpec,
     OperatorSpecError,
+    PathOperator,
+    PathProgram,
     ReplayOperator,
     WallPushOperator,
+    load_path_program,
     make_operator,
+    parse_operator_spec,
 )
 from das_emulator.plant.params import PlantParams, PlantParamsError, load_plant_params
 
@@ -27,8 +35,12 @@ __all__ = [
     "HoldOperator",
     "IdleOperator",
     "MultibodyPlant",
+    "OperatedPlant",
     "Operator",
+    "OperatorSpec",
     "OperatorSpecError",
+    "PathOperator",
+    "PathProgram",
     "Plant",
     "PlantParams",
     "PlantParamsError",
@@ -36,8 +48,10 @@ __all__ = [
     "WallPushOperator",
     "build_model",
     "build_spec",
+    "load_path_program",
     "load_plant_params",
     "make_operator",
     "make_plant",
+    "parse_operator_spec",
     "register_plant_model",
 ]

@@ -42,7 +42,10 @@ import math
 from collections.abc import Sequence
 from operator import mul, sub
 
-from das_emulator.plant.operator import IdleOperator, Operator, has_hand_force
+import numpy as np
+
+from das_emulator.plant.base import OperatedPlant, finite_joints, saturation
+from das_emulator.plant.operator import Operator
 from das_emulator.plant.params import PlantParams
 from devices.base import DeviceError, DeviceModel
 from protocol.errors import ConfigurationError
@@ -53,8 +56,9 @@ _STEP_EPSILON = 1.0e-9
 _KINEMATICS_ERRORS = (DeviceError, ArithmeticError, ValueError)
 
 
-class Plant:
-    """The device's mechanism and the operator's hand, advanced with an explicit clock."""
+class Plant(OperatedPlant):
+    """The device's mechanism and the operator's hand, advanced with an explicit clock (the
+    clock and the operator: ``OperatedPlant``)."""
 
     __slots__ = (
         "_coulomb",
@@ -62,7 +66,6 @@ class Plant:
         "_d_diag",
         "_d_hand",
         "_dt",
-        "_hand_force",
         "_hi",
         "_inertia",
         "_jac",
@@ -74,28 +77,15 @@ class Plant:
         "_kin_every",
         "_lo",
         "_max_catch_up_steps",
-        "_max_force",
-        "_n",
-        "_no_force",
-        "_operator",
-        "_operator_from_step",
-        "_pushes",
         "_q",
         "_q_ref",
         "_qd",
         "_steps",
         "_stop_d",
         "_stop_k",
-        "_t0",
-        "_target_prev",
-        "_task_dim",
-        "_tau_motor",
         "_tip_ref",
         "_viscous",
         "_zeros",
-        "device",
-        "params",
-        "skipped_s",
     )
 
     def __init__(
@@ -108,25 +98,12 @@ class Plant:
         initial_velocities: Sequence[float] | None = None,
         start_s: float | None = None,
     ) -> None:
-        n = device.n_joints
-        if len(params.joints) != n:
-            raise ConfigurationError(
-                f"{params.source}: {len(params.joints)} joints, device has {n}"
-            )
-        self.device = device
-        self.params = params
-        self.operator = operator if operator is not None else IdleOperator()  # sets _pushes
-        self._n = n
-        self._task_dim = device.task_dim
+        self._init_operated(device, params, operator)
+        n = self._n
         q0 = device.home() if initial_joints is None else initial_joints
-        if len(q0) != n or not all(math.isfinite(x) for x in q0):
-            raise ConfigurationError(f"initial joints must be {n} finite numbers, got {q0!r}")
-        self._q = [float(x) for x in q0]
+        self._q = finite_joints(q0, n, "initial joints")
         qd0 = (0.0,) * n if initial_velocities is None else initial_velocities
-        if len(qd0) != n or not all(math.isfinite(x) for x in qd0):
-            raise ConfigurationError(f"initial velocities must be {n} finite numbers, got {qd0!r}")
-        self._qd = [float(x) for x in qd0]
-        self._tau_motor = [0.0] * n
+        self._qd = finite_joints(qd0, n, "initial velocities")
         self._inertia = [j.inertia for j in params.joints]
         self._viscous = [j.viscous for j in params.joints]
         self._coulomb = [j.coulomb for j in params.joints]
@@ -152,15 +129,11 @@ class Plant:
         hand = params.hand
         self._k_hand = list(hand.stiffness)
         self._d_hand = list(hand.damping)
-        self._max_force = hand.max_force_n
         integ = params.integration
         self._dt = integ.step_s
         self._kin_every = max(1, round(integ.kinematics_period_s / integ.step_s))
         self._kin_countdown = 0
         self._max_catch_up_steps = max(1, int(integ.max_catch_up_s / integ.step_s))
-        self._no_force = (0.0,) * self._task_dim
-        self._hand_force: Sequence[float] = self._no_force
-        self._target_prev: Sequence[float] | None = None
         self._tip_ref: list[float] = []
         self._q_ref: list[float] = []
         self._jac: list[list[float]] = []
@@ -170,96 +143,36 @@ class Plant:
         if not self._refresh_kinematics():
             raise ConfigurationError(f"the start configuration {tuple(self._q)} has no valid tip")
         self.operator.start(tuple(self._tip_ref))
-        self._t0: float | None = None
         self._steps = 0
-        #: sub-step at which the operator's own clock starts (None: not yet, hold t = 0)
-        self._operator_from_step: int | None = 0
-        self.skipped_s = 0.0
         if start_s is not None:
             self.start(start_s)
 
-    @property
-    def operator(self) -> Operator:
-        """The operator's hand (whether it pushes with a pure force is checked when set)."""
-        return self._operator
-
-    @operator.setter
-    def operator(self, operator: Operator) -> None:
-        self._operator = operator
-        self._pushes = has_hand_force(operator)
-
     # ---- clock ------------------------------------------------------------------------------
 
-    def start(self, now: float) -> None:
-        """Anchor the sub-step grid (and the operator's time zero) at ``now``."""
-        if not math.isfinite(now):
-            raise ConfigurationError(f"start time must be finite, got {now!r}")
-        self._t0 = float(now)
+    def _restart(self) -> None:
         self._steps = 0
 
     @property
-    def started(self) -> bool:
-        return self._t0 is not None
-
-    def hold_operator(self) -> None:
-        """Keep the operator at its time zero (hand at its start target) until
-        ``start_operator`` is called: the box waits with the hand resting on the handle."""
-        self._operator_from_step = None
-
-    def start_operator(self) -> None:
-        """Start the operator's trajectory from now (no effect if it already runs)."""
-        if self._operator_from_step is None:
-            self._operator_from_step = self._steps
-
-    @property
-    def operator_time_s(self) -> float:
-        start = self._operator_from_step
-        return 0.0 if start is None else (self._steps - start) * self._dt
-
-    @property
-    def time_s(self) -> float:
-        """The time the plant has been advanced to (on the sub-step grid)."""
-        return (self._t0 or 0.0) + self._steps * self._dt
-
-    @property
     def elapsed_s(self) -> float:
-        """Operator time: seconds since start."""
+        """Seconds since start, on the sub-step grid (the frozen ones included)."""
         return self._steps * self._dt
 
     @property
     def step_s(self) -> float:
         return self._dt
 
-    def advance(self, now: float) -> int:
-        """Run whole sub-steps up to ``now`` (the first call only starts the clock); returns
-        the number of sub-steps run. A non-finite ``now`` is ignored."""
-        if not math.isfinite(now):
-            return 0
-        if self._t0 is None:
-            self.start(now)
-            return 0
-        due = math.floor((now - self._t0) / self._dt + _STEP_EPSILON) - self._steps
+    def _run_to(self, elapsed_s: float) -> int:
+        due = math.floor(elapsed_s / self._dt + _STEP_EPSILON) - self._steps
         if not due > 0:  # also NaN
             return 0
         if due > self._max_catch_up_steps:
             skip = due - self._max_catch_up_steps
             self._steps += skip
-            self.skipped_s += skip * self._dt
-            self._target_prev = None
+            self._froze(skip * self._dt)
             due = self._max_catch_up_steps
         for _ in range(due):
             self._step()
         return due
-
-    # ---- inputs -----------------------------------------------------------------------------
-
-    def set_joint_torques(self, tau: Sequence[float]) -> None:
-        """Motor torques at the joints (N*m, or N), held until the next call. Non-finite
-        values are taken as zero (the amplifier never produces them)."""
-        out = self._tau_motor
-        for i in range(self._n):
-            t = float(tau[i]) if i < len(tau) else 0.0
-            out[i] = t if math.isfinite(t) else 0.0
 
     # ---- state ------------------------------------------------------------------------------
 
@@ -271,25 +184,12 @@ class Plant:
     def joint_velocities(self) -> tuple[float, ...]:
         return tuple(self._qd)
 
-    @property
-    def joint_torques(self) -> tuple[float, ...]:
-        """The motor torques being applied."""
-        return tuple(self._tau_motor)
-
-    @property
-    def hand_force(self) -> tuple[float, ...]:
-        """The hand's force on the tip in the last sub-step (N)."""
-        return tuple(self._hand_force)
-
     def tip(self) -> tuple[float, ...]:
         """The tip now (m), from the device's forward kinematics (last valid if it fails)."""
         try:
             return tuple(self.device.tip(self._q))
         except _KINEMATICS_ERRORS:
             return self._linear_tip()
-
-    def gripper_v(self) -> float | None:
-        return self.operator.gripper_v(self.operator_time_s)
 
     def kinetic_energy_j(self) -> float:
         return 0.5 * sum(m * v * v for m, v in zip(self._inertia, self._qd, strict=True))
@@ -323,7 +223,7 @@ class Plant:
         try:
             tip_list = list(self.device.tip(q))
             jac = self.device.tip_jacobian(q)
-            rows = jac.tolist() if hasattr(jac, "tolist") else [list(row) for row in jac]
+            rows = np.asarray(jac, dtype=float).tolist()
         except _KINEMATICS_ERRORS:
             return False
         # one sum is non-finite if any entry is (NaN and inf propagate)
@@ -352,20 +252,14 @@ class Plant:
         h = self._dt
         n = self._n
         q, qd = self._q, self._qd
-        start = self._operator_from_step
-        t_op = 0.0 if start is None else (self._steps + 1 - start) * h
-        operator = self._operator
-        target = operator.target(t_op)
+        target, push = self._hand_input(self._operator_time((self._steps + 1) * h))
         if target is not None:
             tau_hand, k_diag, d_diag = self._hand(target, h)
-        elif self._pushes and (push := operator.hand_force(t_op)) is not None:
-            self._target_prev = None
+        elif push is not None:
             tau_hand = self._push(push)
             k_diag = d_diag = self._zeros
         else:
-            self._target_prev = None
             tau_hand = k_diag = d_diag = self._zeros
-            self._hand_force = self._no_force
         tau_motor = self._tau_motor
         hh = h * h
         for j in range(n):
@@ -434,9 +328,8 @@ class Plant:
             force.append(f)
             norm2 += f * f
         k_diag, d_diag = self._k_diag, self._d_diag
-        fmax = self._max_force
-        if norm2 > fmax * fmax:
-            scale = fmax / math.sqrt(norm2)
+        scale = saturation(norm2, self._max_force)
+        if scale < 1.0:
             force = [f * scale for f in force]
             k_diag = [k * scale for k in k_diag]
             d_diag = [d * scale for d in d_diag]
@@ -449,10 +342,8 @@ class Plant:
         at the hand's maximum force: no stiffness or damping for the implicit part."""
         self._tick_kinematics()
         f = [float(x) for x in force]
-        norm2 = sum(x * x for x in f)
-        fmax = self._max_force
-        if norm2 > fmax * fmax:
-            scale = fmax / math.sqrt(norm2)
+        scale = saturation(sum(x * x for x in f), self._max_force)
+        if scale < 1.0:
             f = [x * scale for x in f]
         self._hand_force = f
         return [sum(map(mul, col, f)) for col in self._jac_t]

@@ -36,9 +36,10 @@ from collections.abc import Sequence
 import mujoco
 import numpy as np
 
+from das_emulator.plant.base import OperatedPlant, finite_joints, saturation
 from das_emulator.plant.closure import Loops, assemble
 from das_emulator.plant.mjcf import MultibodySpec
-from das_emulator.plant.operator import IdleOperator, Operator, has_hand_force
+from das_emulator.plant.operator import Operator
 from das_emulator.plant.params import PlantParams
 from devices.base import DeviceModel
 from protocol.errors import ConfigurationError
@@ -56,9 +57,10 @@ def _wrap(angle: float) -> float:
     return (angle + math.pi) % (2.0 * math.pi) - math.pi
 
 
-class MultibodyPlant:
+class MultibodyPlant(OperatedPlant):
     """The device's mechanism (a MuJoCo model) and the operator's hand, advanced with an
-    explicit clock. Same interface as the per-joint ``Plant``."""
+    explicit clock (the clock and the operator: ``OperatedPlant``). Same interface as the
+    per-joint ``Plant``."""
 
     def __init__(
         self,
@@ -74,14 +76,8 @@ class MultibodyPlant:
     ) -> None:
         from das_emulator.plant.models import build_spec
 
-        n = device.n_joints
-        if len(params.joints) != n:
-            raise ConfigurationError(
-                f"{params.source}: {len(params.joints)} joints, device has {n}"
-            )
-        self.device = device
-        self.params = params
-        self.operator = operator if operator is not None else IdleOperator()  # sets _pushes
+        self._init_operated(device, params, operator)
+        n = self._n
         self.spec = spec if spec is not None else build_spec(device, params)
         if len(self.spec.task_axes) != device.task_dim:
             raise ConfigurationError(
@@ -97,8 +93,6 @@ class MultibodyPlant:
         self.data = mujoco.MjData(self.model)
         m, d = self.model, self.data
         self.loops = Loops.of(m, n)
-        self._n = n
-        self._task_dim = device.task_dim
         self._tip_site = mujoco.mj_name2id(m, mujoco.mjtObj.mjOBJ_SITE, "tip")
         if self._tip_site < 0:
             raise ConfigurationError(f"the MJCF model of {device.name!r} has no site 'tip'")
@@ -111,43 +105,32 @@ class MultibodyPlant:
             guess[int(m.jnt_qposadr[j])] = float(value)
         #: qpos address -> value of the assembly mode (``closure.assemble``'s guess)
         self.assembly_guess = guess
-        q0 = device.home() if initial_joints is None else initial_joints
-        if len(q0) != n or not all(math.isfinite(x) for x in q0):
-            raise ConfigurationError(f"initial joints must be {n} finite numbers, got {q0!r}")
+        q0 = finite_joints(
+            device.home() if initial_joints is None else initial_joints, n, "initial joints"
+        )
         home = [float(x) for x in device.home()]
         assemble(m, d, self.loops, home, guess=guess)
         #: qpos of the assembled home (where ``assemble`` paths start from)
         self.home_qpos = d.qpos.copy()
-        if [float(x) for x in q0] != home:  # along a path from home: the same assembly mode
-            assemble(m, d, self.loops, [float(x) for x in q0], steps=50)
+        if q0 != home:  # along a path from home: the same assembly mode
+            assemble(m, d, self.loops, q0, steps=50)
         if initial_velocities is not None:
-            qd0 = initial_velocities
-            if len(qd0) != n or not all(math.isfinite(x) for x in qd0):
-                raise ConfigurationError(
-                    f"initial velocities must be {n} finite numbers, got {initial_velocities!r}"
-                )
-            self._set_actuated_velocities(initial_velocities)
+            self._set_actuated_velocities(
+                finite_joints(initial_velocities, n, "initial velocities")
+            )
         self._act_q = self.loops.actuated_qpos
         self._act_d = self.loops.actuated_dof
-        self._tau_motor = np.zeros(n)
         self._qfrc_motor = np.zeros(m.nv)
         hand = params.hand
         self._k_hand = np.array(hand.stiffness, dtype=float)
         self._d_hand = np.array(hand.damping, dtype=float)
-        self._max_force = hand.max_force_n
         self._axes = self.spec.task_axes
-        self._no_force = (0.0,) * self._task_dim
-        self._hand_force = self._no_force
-        self._target_prev: Sequence[float] | None = None
         self._base_dt = float(m.opt.timestep)
         self._max_catch_up_s = params.integration.max_catch_up_s
         self._keep_up = keep_up
         self._time = 0.0  # plant time since start (s), on the step grid
-        self._t0: float | None = None
-        self._operator_from: float | None = 0.0
         self.steps = 0
         self.coarse_steps = 0
-        self.skipped_s = 0.0
         self._vel6 = np.zeros(6)
         self._force3 = np.zeros(3)
         self._torque3 = np.zeros(3)
@@ -169,71 +152,28 @@ class MultibodyPlant:
         d.qvel[:] = dq
         mujoco.mj_forward(m, d)
 
-    @property
-    def operator(self) -> Operator:
-        """The operator's hand (whether it pushes with a pure force is checked when set)."""
-        return self._operator
-
-    @operator.setter
-    def operator(self, operator: Operator) -> None:
-        self._operator = operator
-        self._pushes = has_hand_force(operator)
-
     # ---- clock ------------------------------------------------------------------------------
 
-    def start(self, now: float) -> None:
-        """Anchor the step grid (and the operator's time zero) at ``now``."""
-        if not math.isfinite(now):
-            raise ConfigurationError(f"start time must be finite, got {now!r}")
-        self._t0 = float(now)
+    def _restart(self) -> None:
         self._time = 0.0
 
     @property
-    def started(self) -> bool:
-        return self._t0 is not None
-
-    def hold_operator(self) -> None:
-        """Keep the operator at its time zero until ``start_operator``."""
-        self._operator_from = None
-
-    def start_operator(self) -> None:
-        """Start the operator's trajectory from now (no effect if it already runs)."""
-        if self._operator_from is None:
-            self._operator_from = self._time
-
-    @property
-    def operator_time_s(self) -> float:
-        start = self._operator_from
-        return 0.0 if start is None else self._time - start
-
-    @property
-    def time_s(self) -> float:
-        return (self._t0 or 0.0) + self._time
-
-    @property
     def elapsed_s(self) -> float:
+        """Seconds since start, on the step grid (the frozen ones included)."""
         return self._time
 
     @property
     def step_s(self) -> float:
         return float(self.model.opt.timestep)
 
-    def advance(self, now: float) -> int:
-        """Run whole steps up to ``now`` (the first call only starts the clock); returns the
-        number of steps run. A non-finite ``now`` is ignored."""
-        if not math.isfinite(now):
-            return 0
-        if self._t0 is None:
-            self.start(now)
-            return 0
-        span = now - self._t0 - self._time
+    def _run_to(self, elapsed_s: float) -> int:
+        span = elapsed_s - self._time
         if not span > 0.0:
             return 0
         if span > self._max_catch_up_s:
             skip = span - self._max_catch_up_s
             self._time += skip
-            self.skipped_s += skip
-            self._target_prev = None
+            self._froze(skip)
             span = self._max_catch_up_s
         dt = float(self.model.opt.timestep)
         due = math.floor(span / dt + _STEP_EPSILON)
@@ -255,23 +195,16 @@ class MultibodyPlant:
     def _run(self, due: int, dt: float) -> None:
         m, d = self.model, self.data
         coarse = dt > self._base_dt * 1.5
-        op_start = self._operator_from
         t = self._time
-        operator = self._operator
-        pushes = self._pushes
+        hand_input, operator_time = self._hand_input, self._operator_time
         for _ in range(due):
             t += dt
-            t_op = 0.0 if op_start is None else t - op_start
-            target = operator.target(t_op)
+            target, push = hand_input(operator_time(t))
             d.qfrc_applied[:] = self._qfrc_motor
             if target is not None:
                 self._apply_hand(target, dt)
-            elif pushes and (push := operator.hand_force(t_op)) is not None:
-                self._target_prev = None
+            elif push is not None:
                 self._apply_force(push)
-            else:
-                self._target_prev = None
-                self._hand_force = self._no_force
             mujoco.mj_step(m, d)
         self._time = t
         self.steps += due
@@ -321,9 +254,8 @@ class MultibodyPlant:
         norm2 = 0.0
         for f in force:
             norm2 += f * f
-        fmax = self._max_force
-        if norm2 > fmax * fmax:
-            scale = fmax / math.sqrt(norm2)
+        scale = saturation(norm2, self._max_force)
+        if scale < 1.0:
             force = [f * scale for f in force]
         f3, t3 = self._force3, self._torque3
         f3[:] = 0.0
@@ -341,14 +273,8 @@ class MultibodyPlant:
 
     # ---- inputs -----------------------------------------------------------------------------
 
-    def set_joint_torques(self, tau: Sequence[float]) -> None:
-        """Motor torques at the joints (N*m, or N), held until the next call. Non-finite
-        values are taken as zero (the amplifier never produces them)."""
-        out = self._tau_motor
-        for i in range(self._n):
-            t = float(tau[i]) if i < len(tau) else 0.0
-            out[i] = t if math.isfinite(t) else 0.0
-        self._qfrc_motor[self._act_d] = out
+    def _torques_changed(self) -> None:
+        self._qfrc_motor[self._act_d] = self._tau_motor
 
     # ---- state ------------------------------------------------------------------------------
 
@@ -361,22 +287,10 @@ class MultibodyPlant:
     def joint_velocities(self) -> tuple[float, ...]:
         return tuple(self.data.qvel[self._act_d].tolist())
 
-    @property
-    def joint_torques(self) -> tuple[float, ...]:
-        return tuple(self._tau_motor.tolist())
-
-    @property
-    def hand_force(self) -> tuple[float, ...]:
-        """The hand's force on the tip in the last step (N; N*m for an rz axis)."""
-        return tuple(self._hand_force)
-
     def tip(self) -> tuple[float, ...]:
         """The tip's task coordinates now (m; rad for an rz axis), MuJoCo's site."""
         mujoco.mj_kinematics(self.model, self.data)
         return tuple(self._task_state()[0])
-
-    def gripper_v(self) -> float | None:
-        return self.operator.gripper_v(self.operator_time_s)
 
     def task_inertia(self) -> np.ndarray:
         """The tip's task-space inertia now (kg; kg*m^2 for an rz axis), the loops held

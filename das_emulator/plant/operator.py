@@ -24,93 +24,94 @@ at the tip, saturated at the same maximum force. Chosen by name:
   mechanically limited rectangle (``[workspace_mm]``): rest in the bottom-left corner, then
   slide the tip along the four edges, pressed against them, one way round and back
   (``EdgesOperator``);
-- ``replay:FILE``: a recorded trajectory, linearly interpolated and looped. FILE is a
-  recording (``.csv`` or ``.npz``, the format of ``runtime.recording``: what ``host run
-  --record`` writes) or a hand-written CSV file (UTF-8; blank lines and lines starting with
-  ``#`` are ignored) whose first other line is a header naming the columns. Used columns:
-  ``t`` (s, strictly increasing), ``tip_x``, ``tip_y`` (m), and optionally ``tip_z`` (m; the
-  third task coordinate, held at the start tip when absent) and ``gripper_v`` (the gripper
-  potentiometer, V); others are ignored. Time is taken relative to the first row; the
+- ``replay:FILE``: a recorded trajectory, linearly interpolated and looped (``ReplayOperator``;
+  the file: ``das_emulator.plant.replay_file``). Time is taken relative to the first row; the
   trajectory loops with period t_last - t_first, so it should end where it starts (otherwise
-  the hand jumps back and the spring-damper smooths the jump). A recording whose metadata
-  names a device (``device``) replays only on that device; one without is accepted;
+  the hand jumps back and the spring-damper smooths the jump); task coordinates the file does
+  not give are held at the start tip;
 - ``force:F1,F2[,...][@T0]``: a pure, constant hand force on the handle from operator time T0
   (s; without ``@T0``: from the start of the operator's clock), none before; one value per
   task axis, N for a linear axis and N*m for an ``rz`` axis (``force:0,2,0@0.1`` pushes the
   twin pantograph's handle along +y with 2 N from 0.1 s). No spring holds the handle: with a
   known force step, an impedance-controlled device's response gives its perceived mass
   (``ForceOperator``);
-- ``path:FILE``: a waypoint program (``PathOperator``, ``PathProgram``): FILE is a TOML file
-  (``.toml``) or the name of a program shipped in ``das_emulator/operators/``
-  (``path:insertion``). Format::
+- ``path:FILE``: a waypoint program (``PathOperator``): timed poses joined by raised cosines,
+  with labelled events for plots. FILE is a TOML file or the name of a program shipped in
+  ``das_emulator/operators/`` (``path:insertion``); the format and its reader
+  (``load_path_program``, ``PathProgram``): ``das_emulator.plant.path_program``.
 
-      name = "insertion"            # optional (default: the file's stem)
-      description = "..."           # optional
-      device = "twin_pantograph"    # optional: the program runs only on that device
-      repeat = false                # optional: false holds the last pose, true loops
-      [[waypoints]]
-      t_s = 0.0                     # s; the first 0, then strictly increasing
-      pose = "start"                # the first pose may be "start": the tip at start
-      [[waypoints]]
-      t_s = 1.5
-      pose = [-0.040, 0.215, 0.08]  # one value per task axis (m; rad for rz)
-      [[events]]                    # optional: labelled instants, for plots
-      label = "A"
-      t_s = 1.8
-      text = "free motion"
-
-  Between consecutive waypoints the target moves by a raised cosine (zero velocity at each
-  waypoint); a waypoint equal to the previous one is a hold; angles are interpolated as
-  written (not wrapped). After the last waypoint the target holds the last pose, or, with
-  ``repeat = true``, the program starts again (it should then end where it starts: otherwise
-  the target jumps back and the spring-damper smooths the jump). ``load_path_program`` reads
-  a file without the emulator (a benchmark marks the events with it).
-
-Bad names and bad files raise ``OperatorSpecError`` (a ``ConfigurationError``, hence a
-ValueError) naming the file, and the row or waypoint (counted from 1) where one is at fault.
+The text of ``--operator`` is parsed by ``das_emulator.plant.operator_spec``;
+``make_operator`` builds the operator it names. Bad names and bad files raise
+``OperatorSpecError`` (a ``ConfigurationError``, hence a ValueError) naming the file, and the
+row or waypoint (counted from 1) where one is at fault.
 """
 
 from __future__ import annotations
 
 import bisect
 import math
-import tomllib
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
-from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import assert_never
 
-import numpy as np
-
-from das_emulator.plant.params import WallPushProfile
-from protocol.errors import ConfigurationError
-from runtime.recording import RecordingError, read_recording
-from runtime.shipped import shipped_file, shipped_names
-
-DEFAULT_OPERATOR = "wall-push"
-OPERATOR_NAMES = (
-    "idle",
-    "hold",
-    "wall-push",
-    "replay:FILE",
-    "release:S",
-    "edges",
-    "force:F1,F2[,...][@T0]",
-    "path:FILE",
+from das_emulator.plant.operator_spec import (
+    DEFAULT_OPERATOR,
+    FORCE_PREFIX,
+    OPERATOR_NAMES,
+    PATH_PREFIX,
+    PROGRAMS_DIR,
+    RELEASE_PREFIX,
+    REPLAY_PREFIX,
+    OperatorSpec,
+    OperatorSpecError,
+    parse_operator_spec,
 )
-REPLAY_PREFIX = "replay:"
-RELEASE_PREFIX = "release:"
-FORCE_PREFIX = "force:"
-PATH_PREFIX = "path:"
-#: the waypoint programs shipped with the emulator (``path:NAME``)
-PROGRAMS_DIR = Path(__file__).resolve().parent.parent / "operators"
-REPLAY_COLUMNS = ("t", "tip_x", "tip_y", "tip_z", "gripper_v")
-REPLAY_REQUIRED = ("t", "tip_x", "tip_y")
+from das_emulator.plant.params import WallPushProfile
+from das_emulator.plant.path_program import (
+    START_POSE,
+    PathEvent,
+    PathProgram,
+    available_path_programs,
+    load_path_program,
+    path_program_file,
+    path_target,
+    raised_cosine,
+)
+from das_emulator.plant.replay_file import REPLAY_COLUMNS, REPLAY_REQUIRED, read_replay
 
-
-class OperatorSpecError(ConfigurationError):
-    """An operator name or replay file that cannot be used."""
+__all__ = [
+    "DEFAULT_OPERATOR",
+    "FORCE_PREFIX",
+    "OPERATOR_NAMES",
+    "PATH_PREFIX",
+    "PROGRAMS_DIR",
+    "RELEASE_PREFIX",
+    "REPLAY_COLUMNS",
+    "REPLAY_PREFIX",
+    "REPLAY_REQUIRED",
+    "START_POSE",
+    "EdgesOperator",
+    "ForceOperator",
+    "HoldOperator",
+    "IdleOperator",
+    "Operator",
+    "OperatorSpec",
+    "OperatorSpecError",
+    "PathEvent",
+    "PathOperator",
+    "PathProgram",
+    "ReleaseOperator",
+    "ReplayOperator",
+    "WallPushOperator",
+    "available_path_programs",
+    "has_hand_force",
+    "load_path_program",
+    "make_operator",
+    "parse_operator_spec",
+    "path_program_file",
+    "raised_cosine",
+]
 
 
 class Operator(ABC):
@@ -180,15 +181,6 @@ class ReleaseOperator(HoldOperator):
 
     def target(self, t_s: float) -> tuple[float, ...] | None:
         return self._hold if t_s < self.after_s else None
-
-
-def raised_cosine(u: float) -> float:
-    """0 at u <= 0, 1 at u >= 1, smooth (zero slope at both ends) in between."""
-    if u <= 0.0:
-        return 0.0
-    if u >= 1.0:
-        return 1.0
-    return 0.5 - 0.5 * math.cos(math.pi * u)
 
 
 class EdgesOperator(Operator):
@@ -310,17 +302,20 @@ class WallPushOperator(Operator):
 
 
 class ReplayOperator(Operator):
-    """A recorded trajectory (format in the module docstring), looped. ``device``, when
-    given, is the emulated device's name: a recording of another device is refused."""
+    """A recorded trajectory (the file: ``das_emulator.plant.replay_file``), looped.
+    ``device``, when given, is the emulated device's name: a recording of another device is
+    refused."""
 
     name = "replay"
 
     def __init__(self, path: str | Path, task_dim: int, device: str | None = None) -> None:
         self.path = Path(path)
         self.task_dim = task_dim
-        self.metadata, self.times, self.points, self.gripper = _read_replay(
-            self.path, task_dim, device
-        )
+        trajectory = read_replay(self.path, task_dim, device)
+        self.metadata = trajectory.metadata
+        self.times = trajectory.times
+        self.points = trajectory.points
+        self.gripper = trajectory.gripper
         self.period_s = self.times[-1] - self.times[0]
         self._fill: tuple[float, ...] = ()
 
@@ -350,55 +345,6 @@ class ReplayOperator(Operator):
             return None
         i, u = self._locate(t_s)
         return self.gripper[i] + u * (self.gripper[i + 1] - self.gripper[i])
-
-
-def _read_replay(
-    path: Path, task_dim: int, device: str | None
-) -> tuple[dict[str, str], list[float], list[tuple[float, ...]], list[float] | None]:
-    if not path.exists():
-        raise OperatorSpecError(f"replay file {str(path)!r} does not exist")
-    try:
-        metadata, columns = read_recording(path)
-    except RecordingError as exc:
-        raise OperatorSpecError(f"replay: {exc}") from None
-    recorded = metadata.get("device", "").strip()
-    if device is not None and recorded and recorded != device:
-        raise OperatorSpecError(
-            f"replay file {str(path)!r} is a recording of device {recorded!r}, but the emulated "
-            f"device is {device!r}: replay it with --device {recorded} (or its .toml file)"
-        )
-    missing = [c for c in REPLAY_REQUIRED if c not in columns]
-    if missing:
-        raise OperatorSpecError(
-            f"replay file {str(path)!r}: no column {', '.join(missing)}; the header must name "
-            f"the columns t, tip_x, tip_y (optionally tip_z, gripper_v; other columns, such as "
-            f"a host recording's, are ignored), got {','.join(columns)!r}"
-        )
-    # coordinates beyond the device's tip are ignored (a planar run records tip_z as NaN)
-    coords = [c for c in ("tip_x", "tip_y", "tip_z") if c in columns][:task_dim]
-    used = ["t", *coords, *(["gripper_v"] if "gripper_v" in columns else [])]
-    t = columns["t"]
-    if t.size < 2:
-        raise OperatorSpecError(f"replay file {str(path)!r} needs at least two rows of data")
-    for name in used:
-        bad = np.flatnonzero(~np.isfinite(columns[name]))
-        if bad.size:
-            row = int(bad[0])
-            raise OperatorSpecError(
-                f"replay file {str(path)!r}, data row {row + 1}: {name} must be finite, "
-                f"got {float(columns[name][row])!r}"
-            )
-    steps = np.flatnonzero(np.diff(t) <= 0.0)
-    if steps.size:
-        row = int(steps[0]) + 1
-        raise OperatorSpecError(
-            f"replay file {str(path)!r}, data row {row + 1}: t = {t[row]:g} s does not "
-            f"increase (previous {t[row - 1]:g} s)"
-        )
-    times = t.tolist()
-    points = list(zip(*(columns[c].tolist() for c in coords), strict=True))
-    gripper = columns["gripper_v"].tolist() if "gripper_v" in columns else None
-    return metadata, times, points, gripper
 
 
 class ForceOperator(Operator):
@@ -431,273 +377,6 @@ class ForceOperator(Operator):
         return self.force if t_s > self.from_s else None
 
 
-def _parse_force(spec: str, text: str, task_dim: int) -> ForceOperator:
-    usage = (
-        f"force:F1,...,F{task_dim}[@T0] (one value per task axis: N for a linear axis, N*m "
-        "for a rotation; T0 in s, default 0)"
-    )
-    values_text, at, start_text = text.partition("@")
-    try:
-        values = [float(v) for v in values_text.split(",")]
-    except ValueError:
-        raise OperatorSpecError(f"force needs numbers: {usage}, got {spec!r}") from None
-    if len(values) != task_dim:
-        raise OperatorSpecError(
-            f"force: {spec!r} gives {len(values)} values but the device has {task_dim} task "
-            f"axes: {usage}"
-        )
-    if not all(math.isfinite(v) for v in values):
-        raise OperatorSpecError(f"force values must be finite: {usage}, got {spec!r}")
-    from_s = 0.0
-    if at:
-        try:
-            from_s = float(start_text)
-        except ValueError:
-            from_s = math.nan
-        if not (math.isfinite(from_s) and from_s >= 0.0):
-            raise OperatorSpecError(f"force: T0 must be seconds >= 0: {usage}, got {spec!r}")
-    return ForceOperator(values, from_s)
-
-
-# ---- waypoint programs (path:FILE) -------------------------------------------------------------
-
-_PROGRAM_KEYS = ("name", "description", "device", "repeat", "waypoints", "events")
-_WAYPOINT_KEYS = ("t_s", "pose")
-_EVENT_KEYS = ("label", "t_s", "text")
-#: the first waypoint's pose that means "the tip where it was at start"
-START_POSE = "start"
-
-
-@dataclass(frozen=True)
-class PathEvent:
-    """A labelled instant of a program (s of operator time), for plots."""
-
-    label: str
-    t_s: float
-    text: str = ""
-
-
-@dataclass(frozen=True)
-class PathProgram:
-    """A waypoint program (format in the module docstring), as read by
-    ``load_path_program``. ``poses[i]`` is the target at ``times[i]`` (one value per task
-    axis); ``poses[0]`` is None when the file says ``"start"`` (the tip at start)."""
-
-    name: str
-    description: str
-    device: str | None
-    repeat: bool
-    times: tuple[float, ...]
-    poses: tuple[tuple[float, ...] | None, ...]
-    events: tuple[PathEvent, ...] = ()
-    source: str = ""
-
-    @property
-    def duration_s(self) -> float:
-        """The last waypoint's time: the program's length (its period with ``repeat``)."""
-        return self.times[-1]
-
-    @property
-    def starts_at_tip(self) -> bool:
-        """Whether the first pose is the tip where it was at start."""
-        return self.poses[0] is None
-
-    def resolved_poses(self, start_tip: Sequence[float] | None = None) -> list[tuple[float, ...]]:
-        """The poses with ``"start"`` replaced by ``start_tip`` (needed only then)."""
-        first = self.poses[0]
-        if first is None:
-            if start_tip is None:
-                raise OperatorSpecError(
-                    f"path program {self.source or self.name!r} starts at the start tip: "
-                    "give start_tip"
-                )
-            first = tuple(float(x) for x in start_tip)
-        return [first, *(p for p in self.poses[1:] if p is not None)]
-
-    def target_at(self, t_s: float, start_tip: Sequence[float] | None = None) -> tuple[float, ...]:
-        """The target at operator time ``t_s`` (what ``PathOperator`` gives the plant)."""
-        return _path_target(self.times, self.resolved_poses(start_tip), self.repeat, t_s)
-
-
-def _path_target(
-    times: Sequence[float], poses: Sequence[tuple[float, ...]], repeat: bool, t_s: float
-) -> tuple[float, ...]:
-    end = times[-1]
-    if not t_s > 0.0:  # also NaN
-        return poses[0]
-    if t_s >= end:
-        if not repeat:
-            return poses[-1]
-        t_s %= end
-    i = min(bisect.bisect_right(times, t_s) - 1, len(times) - 2)
-    a, b = poses[i], poses[i + 1]
-    s = raised_cosine((t_s - times[i]) / (times[i + 1] - times[i]))
-    return tuple(ai + s * (bi - ai) for ai, bi in zip(a, b, strict=True))
-
-
-def available_path_programs() -> list[str]:
-    """Names of the shipped waypoint programs."""
-    return shipped_names(PROGRAMS_DIR)
-
-
-def path_program_file(name_or_path: str | Path) -> Path:
-    """The file of a shipped program name, or the given ``.toml`` path."""
-    return shipped_file(PROGRAMS_DIR, name_or_path, "path program", "programs", OperatorSpecError)
-
-
-def _is_number(value: object) -> bool:
-    return isinstance(value, int | float) and not isinstance(value, bool)
-
-
-def load_path_program(
-    name_or_path: str | Path, *, task_dim: int | None = None, device: str | None = None
-) -> PathProgram:
-    """Read and check a waypoint program: a shipped name (``"insertion"``) or a ``.toml``
-    file. ``task_dim``, when given, is the number of values every pose must have (otherwise
-    they must all have as many as the first); ``device``, when given, is the emulated
-    device's name, and a program for another device is refused. Every problem is an
-    ``OperatorSpecError`` naming the file (and the waypoint or event, counted from 1). Pure:
-    TOML and checks, no simulation."""
-    path = path_program_file(name_or_path)
-    where = f"path program {str(path)!r}"
-    if not path.exists():
-        raise OperatorSpecError(f"{where} does not exist")
-    if not path.is_file():
-        raise OperatorSpecError(f"{where} is not a file")
-    try:
-        with path.open("rb") as f:
-            table = tomllib.load(f)
-    except tomllib.TOMLDecodeError as exc:
-        text = " ".join(str(exc).split())
-        raise OperatorSpecError(f"{where}: not valid TOML: {text}") from None
-    except UnicodeDecodeError:
-        raise OperatorSpecError(f"{where}: not valid TOML: the file is not UTF-8 text") from None
-    except OSError as exc:
-        raise OperatorSpecError(f"{where}: cannot read the file: {exc.strerror or exc}") from None
-    _unknown_keys(table, _PROGRAM_KEYS, where)
-    name = _text(table, "name", where, default=path.stem, required=True)
-    description = _text(table, "description", where, default="")
-    recorded = _text(table, "device", where, default="", required=True) or None
-    if device is not None and recorded is not None and recorded != device:
-        raise OperatorSpecError(
-            f"{where} is a program for device {recorded!r}, but the emulated device is "
-            f"{device!r}: run it with --device {recorded} (or its .toml file)"
-        )
-    repeat = table.get("repeat", False)
-    if not isinstance(repeat, bool):
-        raise OperatorSpecError(f"{where}: repeat must be true or false, got {repeat!r}")
-    times, poses = _read_waypoints(table.get("waypoints"), task_dim, where)
-    events = _read_events(table.get("events", []), times[-1], where)
-    return PathProgram(
-        name=name,
-        description=description,
-        device=recorded,
-        repeat=repeat,
-        times=times,
-        poses=poses,
-        events=events,
-        source=str(path),
-    )
-
-
-def _unknown_keys(table: dict[str, Any], known: Sequence[str], where: str) -> None:
-    unknown = [k for k in table if k not in known]
-    if unknown:
-        raise OperatorSpecError(
-            f"{where}: unknown key {unknown[0]!r}; the keys are {', '.join(known)}"
-        )
-
-
-def _text(
-    table: dict[str, Any], key: str, where: str, *, default: str, required: bool = False
-) -> str:
-    if key not in table:
-        return default
-    value = table[key]
-    if not isinstance(value, str) or (required and not value.strip()):
-        kind = "a non-empty string" if required else "a string"
-        raise OperatorSpecError(f"{where}: {key} must be {kind}, got {value!r}")
-    return value.strip() if required else value
-
-
-def _read_waypoints(
-    waypoints: object, task_dim: int | None, where: str
-) -> tuple[tuple[float, ...], tuple[tuple[float, ...] | None, ...]]:
-    if not isinstance(waypoints, list) or not all(isinstance(w, dict) for w in waypoints):
-        raise OperatorSpecError(
-            f"{where}: needs [[waypoints]] tables, each with t_s and pose, got "
-            f"{'none' if waypoints is None else repr(waypoints)}"
-        )
-    if len(waypoints) < 2:
-        raise OperatorSpecError(f"{where}: needs at least two waypoints, got {len(waypoints)}")
-    times: list[float] = []
-    poses: list[tuple[float, ...] | None] = []
-    dim = task_dim
-    for i, w in enumerate(waypoints, start=1):
-        at = f"{where}, waypoint {i}"
-        _unknown_keys(w, _WAYPOINT_KEYS, at)
-        for key in _WAYPOINT_KEYS:
-            if key not in w:
-                raise OperatorSpecError(f"{at}: no {key}")
-        t = w["t_s"]
-        if not _is_number(t) or not math.isfinite(t):
-            raise OperatorSpecError(f"{at}: t_s must be a finite number of seconds, got {t!r}")
-        t = float(t)
-        if i == 1 and t != 0.0:
-            raise OperatorSpecError(f"{at}: the first waypoint must be at t_s = 0, got {t:g}")
-        if times and not t > times[-1]:
-            raise OperatorSpecError(
-                f"{at}: t_s = {t:g} s does not increase (previous {times[-1]:g} s)"
-            )
-        pose = w["pose"]
-        if i == 1 and pose == START_POSE:
-            times.append(t)
-            poses.append(None)
-            continue
-        if not isinstance(pose, list) or not all(_is_number(v) for v in pose):
-            hint = f' (or "{START_POSE}")' if i == 1 else ""
-            if pose == START_POSE:
-                hint = f' ("{START_POSE}" only as the first pose)'
-            raise OperatorSpecError(
-                f"{at}: pose must be a list of numbers, one per task axis{hint}, got {pose!r}"
-            )
-        if dim is None:
-            dim = len(pose)
-        if len(pose) != dim or not pose:
-            whose = "the device has" if task_dim is not None else "the first pose has"
-            raise OperatorSpecError(
-                f"{at}: pose has {len(pose)} values, {whose} {dim} (one per task axis)"
-            )
-        bad = [v for v in pose if not math.isfinite(v)]
-        if bad:
-            raise OperatorSpecError(f"{at}: pose values must be finite, got {bad[0]!r}")
-        times.append(t)
-        poses.append(tuple(float(v) for v in pose))
-    return tuple(times), tuple(poses)
-
-
-def _read_events(events: object, end_s: float, where: str) -> tuple[PathEvent, ...]:
-    if not isinstance(events, list) or not all(isinstance(e, dict) for e in events):
-        raise OperatorSpecError(
-            f"{where}: events must be [[events]] tables (label, t_s, text), got {events!r}"
-        )
-    out = []
-    for i, e in enumerate(events, start=1):
-        at = f"{where}, event {i}"
-        _unknown_keys(e, _EVENT_KEYS, at)
-        if "label" not in e or "t_s" not in e:
-            raise OperatorSpecError(f"{at}: needs a label and a t_s")
-        label = _text(e, "label", at, default="", required=True)
-        t = e["t_s"]
-        if not _is_number(t) or not (math.isfinite(t) and 0.0 <= t <= end_s):
-            raise OperatorSpecError(
-                f"{at}: t_s must be a number of seconds within the program (0..{end_s:g}), "
-                f"got {t!r}"
-            )
-        out.append(PathEvent(label, float(t), _text(e, "text", at, default="")))
-    return tuple(out)
-
-
 class PathOperator(Operator):
     """A waypoint program (``PathProgram``): raised-cosine moves between the waypoints,
     holding the last pose at the end or looping (``repeat``)."""
@@ -725,7 +404,7 @@ class PathOperator(Operator):
         poses = self._poses
         if poses is None:  # "start" before the plant said where that is
             return None
-        return _path_target(self._times, poses, self._repeat, t_s)
+        return path_target(self._times, poses, self._repeat, t_s)
 
 
 def make_operator(
@@ -738,49 +417,31 @@ def make_operator(
     """The operator named by ``spec`` (see the module docstring); an Operator passes through.
     ``device`` is the emulated device's name: ``replay:FILE`` refuses a recording whose
     metadata names another device, ``path:FILE`` a program for another device (None: no
-    check). ``workspace`` is the device's
-    mechanically limited rectangle (x_left, x_right, y_bottom, y_top, m), which ``edges``
-    needs (None: the device has none)."""
+    check). ``workspace`` is the device's mechanically limited rectangle (x_left, x_right,
+    y_bottom, y_top, m), which ``edges`` needs (None: the device has none)."""
     if isinstance(spec, Operator):
         return spec
-    if not isinstance(spec, str):
-        raise OperatorSpecError(f"operator must be a name, got {spec!r}")
-    name = spec.strip()
-    if name == "idle":
-        return IdleOperator()
-    if name == "hold":
-        return HoldOperator()
-    if name == "wall-push":
-        return WallPushOperator(wall_push)
-    if name.startswith(RELEASE_PREFIX):
-        text = name[len(RELEASE_PREFIX) :].strip()
-        try:
-            after_s = float(text)
-        except ValueError:
-            after_s = math.nan
-        if not (math.isfinite(after_s) and after_s >= 0):
-            raise OperatorSpecError(f"release needs seconds >= 0: release:S, got {spec!r}")
-        return ReleaseOperator(after_s)
-    if name == "edges":
-        if workspace is None:
-            raise OperatorSpecError(
-                "the edges operator needs a device with a mechanically limited workspace "
-                "rectangle ([workspace_mm], the pantograph)"
-            )
-        return EdgesOperator(workspace)
-    if name.startswith(REPLAY_PREFIX):
-        file = name[len(REPLAY_PREFIX) :].strip()
-        if not file:
-            raise OperatorSpecError("replay needs a file: replay:PATH.csv or replay:PATH.npz")
-        return ReplayOperator(file, task_dim, device)
-    if name.startswith(FORCE_PREFIX):
-        return _parse_force(spec, name[len(FORCE_PREFIX) :].strip(), task_dim)
-    if name.startswith(PATH_PREFIX):
-        file = name[len(PATH_PREFIX) :].strip()
-        if not file:
-            raise OperatorSpecError(
-                "path needs a program: path:FILE.toml or the name of a shipped one "
-                f"({', '.join(available_path_programs())})"
-            )
-        return PathOperator(load_path_program(file, task_dim=task_dim, device=device))
-    raise OperatorSpecError(f"unknown operator {spec!r}; choose one of {', '.join(OPERATOR_NAMES)}")
+    parsed = parse_operator_spec(spec, task_dim)
+    match parsed.kind:
+        case "idle":
+            return IdleOperator()
+        case "hold":
+            return HoldOperator()
+        case "wall-push":
+            return WallPushOperator(wall_push)
+        case "release":
+            return ReleaseOperator(parsed.seconds)
+        case "edges":
+            if workspace is None:
+                raise OperatorSpecError(
+                    "the edges operator needs a device with a mechanically limited workspace "
+                    "rectangle ([workspace_mm], the pantograph)"
+                )
+            return EdgesOperator(workspace)
+        case "replay":
+            return ReplayOperator(parsed.file, task_dim, device)
+        case "force":
+            return ForceOperator(parsed.force, parsed.seconds)
+        case "path":
+            return PathOperator(load_path_program(parsed.file, task_dim=task_dim, device=device))
+    assert_never(parsed.kind)

@@ -91,6 +91,9 @@ class ManualClock:
 class FakeBoard:
     """Records what the firmware did to it; counts are settable."""
 
+    #: the device the board drives (None: a board that does not know it)
+    device_name: str | None = None
+
     def __init__(self) -> None:
         self.counts = (0, 0, 0, 0)
         self.applied: list[tuple[float, ...]] = []

@@ -116,6 +116,37 @@ def test_reset_counters_zeroes_the_present_position():
     assert board.read_counts()[0] > 0
 
 
+def test_the_inputs_are_converted_once_per_instant():
+    """What the firmware's ``BoardLike`` promises: reads at an instant the board has not moved
+    from return what the first read latched (even with encoder noise), a reset in between
+    shows, and the board's next move reads afresh."""
+    board = Board("pantograph", "idle", start_s=0.0, encoder_noise_counts=5.0)
+    board.apply_volts((1.0, -1.0, 0.0, 0.0), 0.0)
+    board.advance(0.0005)  # half the current monitors' time constant
+    counts, codes = board.read_counts(), board.read_adc()
+    assert all(board.read_counts() == counts for _ in range(20))
+    assert board.read_adc() == codes
+    board.advance(0.0005)  # time standing still: not a move
+    assert board.read_counts() == counts
+    moved = []
+    for k in range(2, 12):
+        board.advance(0.01 * k)
+        moved.append(board.read_counts())
+    assert len(set(moved)) == len(moved)
+    assert board.read_adc() != codes  # the current monitors have settled since
+    board.reset_counters()  # zero at the position it latches
+    assert board.read_counts() == (0, 0, 0, 0) == board.read_counts()
+
+
+def test_clamped_and_folding_back_are_any_channels():
+    board = spbs_board()
+    assert not board.clamped and not board.folding_back
+    board.apply_volts((0.0, 0.0, 0.0, 2.5), 0.0)
+    assert board.clamped_channels == (False, False, False, True) and board.clamped
+    board.apply_volts((0.0,) * 4, 0.001)
+    assert not board.clamped
+
+
 def test_set_current_limits_checks_the_rating_and_changes_nothing_on_error():
     board = spbs_board()
     before = board.current_limit_a

@@ -16,6 +16,7 @@ from protocol.codes import ErrorCode, FaultCode, SampleStatus
 from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 from protocol.management import (
+    COUNTER_NAMES,
     MGMT_COUNTER_NAMES,
     PROTOCOL_VERSION,
     Ack,
@@ -517,6 +518,7 @@ def test_status_reports_the_management_counters():
     status = fw.handle_request(GetStatus(), greeted(fw), 0.0)
     assert list(status.management) == list(MGMT_COUNTER_NAMES)
     assert set(status.management.values()) == {0}
+    assert list(status.counters) == list(COUNTER_NAMES)
 
 
 def test_a_secret_must_be_a_real_one():

@@ -215,7 +215,8 @@ def test_a_family_without_a_model_runs_on_the_simple_plant(tmp_path, monkeypatch
     import devices.registry as registry
     from devices.planar3 import Planar3R
 
-    monkeypatch.setitem(registry._registered, "my_arm", Planar3R)
+    monkeypatch.setattr(registry, "REGISTRY", registry.REGISTRY.fresh())
+    registry.register_family("my_arm", Planar3R)
     text = (ROOT / "devices" / "params" / "planar3.toml").read_text()
     path = tmp_path / "my_arm.toml"
     path.write_text(text.replace('family = "planar3"', 'family = "my_arm"'))
@@ -233,8 +234,7 @@ def test_a_user_registers_a_model_for_a_family(monkeypatch):
     import das_emulator.plant.models as models
 
     device = load_device("planar3")
-    monkeypatch.setattr(models, "_REGISTERED", {})
-    monkeypatch.setattr(models, "_SHIPPED", {})
+    monkeypatch.setattr(models, "REGISTRY", models.REGISTRY.fresh(builtins={}))
     with pytest.raises(NoMultibodyModelError):
         build_spec(device)
     from das_emulator.plant.models import planar3

@@ -20,7 +20,6 @@ from das_emulator.servers import (
     BoxEmulator,
     bind_error,
     check_mgmt_limits,
-    check_port,
     clock,
 )
 from host.management_client import ManagementClient
@@ -29,6 +28,7 @@ from protocol.errors import ConfigurationError, HapticError, RemoteError
 from protocol.framing import LENGTH_PREFIX, frame_body
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, MotorCommand
 from protocol.management import GetStatus, Hello, MessageReader, encode_message
+from runtime.options import check_port
 
 pytestmark = pytest.mark.integration
 
@@ -285,10 +285,12 @@ def new_emulator(**kwargs) -> BoxEmulator:
 
 
 def test_check_port():
-    assert check_port("data port", 0) == 0 and check_port("data port", 65535) == 65535
+    """The servers' check (``runtime.options.check_port`` with 0 allowed: any free port)."""
+    assert check_port(0, "data port", allow_zero=True) == 0
+    assert check_port(65535, "data port", allow_zero=True) == 65535
     for bad in (-3, 65536, 70000, True, 5005.0, "5005"):
         with pytest.raises(ConfigurationError, match=r"is not a port number \(0\.\.65535"):
-            check_port("data port", bad)
+            check_port(bad, "data port", allow_zero=True)
 
 
 @pytest.mark.parametrize(
