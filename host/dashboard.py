@@ -166,8 +166,8 @@ def _sig(x: float) -> str:
 
 def joint_units(snapshot: LoopSnapshot) -> tuple[str, ...]:
     """``"N"`` (a prismatic joint, a force) or ``"N*m"`` for each joint of ``snapshot``,
-    from its optional ``joint_units``; N*m where it says nothing."""
-    given = getattr(snapshot, "joint_units", None) or ()
+    from its ``joint_units``; N*m where it says nothing."""
+    given = snapshot.joint_units
     return tuple(
         "N" if i < len(given) and str(given[i]).strip() == "N" else "N*m"
         for i in range(len(snapshot.torques))
@@ -189,7 +189,7 @@ def motor_side(joint_limit: float, motor_limit: float, unit: str, *, dot: bool =
 
 
 def _motor_limits(snapshot: LoopSnapshot) -> tuple[float, ...]:
-    return tuple(getattr(snapshot, "motor_torque_limits", None) or ())
+    return tuple(snapshot.motor_torque_limits)
 
 
 def _torque_header(snapshot: LoopSnapshot, units: tuple[str, ...]) -> str:
@@ -249,7 +249,7 @@ def render(snapshot: LoopSnapshot) -> Frame:
     text.append(f"{s.cycles:,}", _VALUE)
     text.append("   elapsed ", _DIM)
     text.append(_duration(s.elapsed_s), _VALUE)
-    rate_set = getattr(s, "rate_set_hz", None)
+    rate_set = s.rate_set_hz
     if rate_set is None:
         text.append("   free-running", _DIM)
     else:
@@ -261,9 +261,9 @@ def render(snapshot: LoopSnapshot) -> Frame:
     text.append("\n")
     _percentile_line(text, "rtt us", s.rtt_us)
     _percentile_line(text, "period us", s.period_us)
-    _percentile_line(text, "period err", getattr(s, "period_error_us", Percentiles()), False)
+    _percentile_line(text, "period err", s.period_error_us, False)
     if rate_set is not None:
-        overruns = getattr(s, "overruns", 0)
+        overruns = s.overruns
         text.append("  overruns ", _DIM)
         text.append(f"{overruns}", _NEAR if overruns else _OK)
     text.append("\n")
@@ -353,14 +353,14 @@ def format_summary(snapshot: LoopSnapshot) -> str:
         return "  ".join(parts) or _DASH
 
     run = " / ".join(x for x in (s.device, s.scene, s.transport) if x) or _DASH
-    rate_set = getattr(s, "rate_set_hz", None)
+    rate_set = s.rate_set_hz
     if rate_set is None:
         servo = "period error: free-running (no set rate)"
     else:
         servo = (
             f"period error (us, |period - 1/{rate_set:g} Hz|): "
-            f"{pct(getattr(s, 'period_error_us', Percentiles()))}; "
-            f"overruns {getattr(s, 'overruns', 0)}"
+            f"{pct(s.period_error_us)}; "
+            f"overruns {s.overruns}"
         )
     lines = [
         f"run: {run}: {s.cycles} cycles in {s.elapsed_s:.2f} s"
@@ -413,17 +413,17 @@ def _observer_rows(s: LoopSnapshot) -> list[tuple[str, tuple[float, ...], str]]:
     """A handle's angle, the hand-force observer's estimates and a law's slave, when the
     snapshot has them: (label, values, unit) rows."""
     rows: list[tuple[str, tuple[float, ...], str]] = []
-    pose = getattr(s, "pose", ())
-    hand = getattr(s, "hand", ())
+    pose = s.pose
+    hand = s.hand
     if hand and all(math.isfinite(v) for v in hand):
         if len(pose) == 3:
             rows.append(("pose", (pose[0] * 1e3, pose[1] * 1e3, pose[2] * 1e3), "mm, mrad"))
         rows.append(("hand", tuple(hand), "N, N·m (observer)"))
-        v = getattr(s, "handle_velocity", ())
+        v = s.handle_velocity
         rows.append(("velocity", tuple(x * 1e3 for x in v), "mm/s, mrad/s (observer)"))
-    slave = getattr(s, "slave", ())
+    slave = s.slave
     if len(slave) == 6:
-        controller = getattr(s, "controller", "")
+        controller = s.controller
         rows.append(("slave", tuple(x * 1e3 for x in slave[:3]), f"mm, mrad ({controller})"))
         rows.append(("env f_e", tuple(slave[3:]), "N, N·m"))
     return rows

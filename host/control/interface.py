@@ -36,14 +36,17 @@ class TargetDynamics:
     inertia_kgm2: float
 
     def __post_init__(self) -> None:
-        for name in ("mass_kg", "inertia_kgm2"):
-            value = getattr(self, name)
-            if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
-                raise ConfigurationError(f"target {name} must be a positive number, got {value!r}")
+        _positive("mass_kg", self.mass_kg)
+        _positive("inertia_kgm2", self.inertia_kgm2)
 
     @property
     def diagonal(self) -> tuple[float, float, float]:
         return (self.mass_kg, self.mass_kg, self.inertia_kgm2)
+
+
+def _positive(name: str, value: object) -> None:
+    if not (isinstance(value, int | float) and math.isfinite(value) and value > 0.0):
+        raise ConfigurationError(f"target {name} must be a positive number, got {value!r}")
 
 
 def interface_wrench(

@@ -46,8 +46,8 @@ class Compensator:
     k: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("b", "k"):
-            if not math.isfinite(getattr(self, name)):
+        for name, value in (("b", self.b), ("k", self.k)):
+            if not math.isfinite(value):
                 raise ConfigurationError(f"compensator {name} must be finite, got {self}")
 
     @property
@@ -76,13 +76,17 @@ class AxisGains:
     adaptive_min: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("c2", "c3", "adaptive_master", "adaptive_slave", "adaptive_min"):
-            value = getattr(self, name)
+        adaptive = {
+            "adaptive_master": self.adaptive_master,
+            "adaptive_slave": self.adaptive_slave,
+            "adaptive_min": self.adaptive_min,
+        }
+        for name, value in {"c2": self.c2, "c3": self.c3, **adaptive}.items():
             if not math.isfinite(value):
                 raise ConfigurationError(f"axis gain {name} must be finite, got {value}")
-        for name in ("adaptive_master", "adaptive_slave", "adaptive_min"):
-            if getattr(self, name) < 0.0:
-                raise ConfigurationError(f"adaptive damping {name} must be >= 0")
+        for name, value in adaptive.items():
+            if value < 0.0:
+                raise ConfigurationError(f"adaptive damping {name} must be >= 0, got {value}")
 
 
 class _Integrated:

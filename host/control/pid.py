@@ -34,12 +34,13 @@ class PidGains:
     output_limit: float = math.inf
 
     def __post_init__(self) -> None:
-        for name in ("kp", "ki", "kd"):
-            value = getattr(self, name)
+        for name, value in (("kp", self.kp), ("ki", self.ki), ("kd", self.kd)):
             if not (math.isfinite(value) and value >= 0):
                 raise ConfigurationError(f"PID gain {name} must be finite and >= 0, got {value}")
-        for name in ("integral_limit", "output_limit"):
-            value = getattr(self, name)
+        for name, value in (
+            ("integral_limit", self.integral_limit),
+            ("output_limit", self.output_limit),
+        ):
             if math.isnan(value) or value < 0:
                 raise ConfigurationError(f"PID {name} must be >= 0, got {value}")
 

@@ -15,8 +15,9 @@ controller maps it to the four motors by the least-internal-force torques. Laws:
   axis (x, y, alpha; ``host.control.lawrence``) between the master and the virtual slave
   block, which the host simulates (``host.rendering.slave``) in contact with the scene.
 
-Gains, target and slave come from a teleoperation file (``params/planar_teleop.toml``, the
-paper's values, SI units): ``load_teleop_params``.
+Every law implements ``ControlLaw``, what the ``Controller`` and the session use of it. Gains,
+target and slave come from a teleoperation file (``params/planar_teleop.toml``, the paper's
+values, SI units), read through the schema layer (``TeleopFile``): ``load_teleop_params``.
 """
 
 from __future__ import annotations
@@ -26,13 +27,16 @@ import tomllib
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol
 
 from devices.base import DeviceError, DeviceModel
-from devices.params_common import ParamError, Params
+from devices.capabilities import HandObserving
 from host.control.interface import TargetDynamics, interface_wrench
 from host.control.lawrence import AxisGains, Compensator, LawrenceAxis
+from host.rendering.errors import SceneError
+from host.rendering.scene import Scene, SceneLike
 from protocol.errors import ConfigurationError
+from protocol.schema import Finite, NonNegative, Positive, Strict, convert
 
 CONTROLLERS = ("direct", "impedance", "two-channel", "four-channel")
 DEFAULT_CONTROLLER = "direct"
@@ -49,16 +53,79 @@ LAW_COLUMNS = ("slave_x", "slave_y", "slave_rz", "env_fx", "env_fy", "env_mz")
 
 # ---- the teleoperation file ------------------------------------------------------------------
 
+#: a compensator C(s) = b + k / s as the file writes it: [b, k]
+CompensatorPair = tuple[Finite, Finite]
 
-@dataclass(frozen=True, slots=True)
-class SlaveSettings:
-    """The virtual slave block (m, kg, kg*m^2) and its fixed step (s; 0: the loop's)."""
 
-    length_m: float
-    width_m: float
-    mass_kg: float
-    inertia_kgm2: float
-    step_s: float = 0.0
+class TargetTable(Strict):
+    """``[target]``: the tool the interface controller makes the device feel like."""
+
+    mass_kg: Positive
+    inertia_kgm2: Positive
+
+
+class SlaveSettings(Strict):
+    """``[slave]``: the virtual slave block (m, kg, kg*m^2) and its fixed step (s; 0: the
+    loop's)."""
+
+    length_m: Positive
+    width_m: Positive
+    mass_kg: Positive
+    inertia_kgm2: Positive
+    step_s: NonNegative = 0.0
+
+
+class AxisTable(Strict):
+    """``[ARCHITECTURE.AXIS]``: one axis' channels (``host.control.lawrence``)."""
+
+    cm: CompensatorPair = (0.0, 0.0)
+    cs: CompensatorPair = (0.0, 0.0)
+    c1: CompensatorPair = (0.0, 0.0)
+    c4: CompensatorPair = (0.0, 0.0)
+    c2: Finite = 0.0
+    c3: Finite = 0.0
+    adaptive_master: NonNegative = 0.0
+    adaptive_slave: NonNegative = 0.0
+    adaptive_min: NonNegative = 0.0
+
+    def gains(self) -> AxisGains:
+        return AxisGains(
+            cm=Compensator(*self.cm),
+            cs=Compensator(*self.cs),
+            c1=Compensator(*self.c1),
+            c4=Compensator(*self.c4),
+            c2=self.c2,
+            c3=self.c3,
+            adaptive_master=self.adaptive_master,
+            adaptive_slave=self.adaptive_slave,
+            adaptive_min=self.adaptive_min,
+        )
+
+
+class ArchitectureTable(Strict):
+    """``[two_channel.*]`` or ``[four_channel.*]``: the gains per axis; x like y unless
+    given."""
+
+    y: AxisTable
+    alpha: AxisTable
+    x: AxisTable | None = None
+
+    def gains(self) -> tuple[AxisGains, AxisGains, AxisGains]:
+        y = self.y.gains()
+        return (y if self.x is None else self.x.gains(), y, self.alpha.gains())
+
+
+class TeleopFile(Strict):
+    """A teleoperation file (``params/planar_teleop.toml``)."""
+
+    target: TargetTable
+    slave: SlaveSettings
+    two_channel: ArchitectureTable
+    four_channel: ArchitectureTable
+
+
+#: the axis tables every architecture needs (x is a copy of y when missing)
+_REQUIRED_AXES = ("y", "alpha")
 
 
 @dataclass(frozen=True, slots=True)
@@ -80,70 +147,39 @@ class TeleopParams:
         raise ConfigurationError(f"no teleoperation gains for controller {architecture!r}")
 
 
-def _compensator(t: Params, name: str) -> Compensator:
-    b, k = t.numbers(name, 2, [0.0, 0.0])
-    return Compensator(b, k)
-
-
-def _axis(t: Params) -> AxisGains:
-    gains = AxisGains(
-        cm=_compensator(t, "cm"),
-        cs=_compensator(t, "cs"),
-        c1=_compensator(t, "c1"),
-        c4=_compensator(t, "c4"),
-        c2=t.number("c2", 0.0),
-        c3=t.number("c3", 0.0),
-        adaptive_master=t.number("adaptive_master", 0.0, nonnegative=True),
-        adaptive_slave=t.number("adaptive_slave", 0.0, nonnegative=True),
-        adaptive_min=t.number("adaptive_min", 0.0, nonnegative=True),
-    )
-    t.finish()
-    return gains
-
-
-def _architecture(p: Params, name: str) -> tuple[AxisGains, AxisGains, AxisGains]:
-    t = p.table_of(name)
-    y = _axis(t.table_of("y"))
-    x = _axis(t.table_of("x")) if t.has("x") else y
-    alpha = _axis(t.table_of("alpha"))
-    t.finish()
-    return (x, y, alpha)
+def _misspelt_axis(data: dict[str, Any], where: str) -> None:
+    """A misspelt axis table (``[four_channel.beta]``) named as the axis it stands for, which
+    is missing, rather than as an unknown key (the schema reports unknown keys first)."""
+    for architecture in ("two_channel", "four_channel"):
+        table = data.get(architecture)
+        if isinstance(table, dict):
+            for axis in _REQUIRED_AXES:
+                if axis not in table:
+                    raise ConfigurationError(
+                        f"{where}: {architecture}.{axis} is missing (required)"
+                    )
 
 
 def load_teleop_params(path: str | Path | None = None) -> TeleopParams:
-    """Read a teleoperation file (None: the shipped one, the paper's values); every
-    problem is a ConfigurationError naming the file and the key."""
+    """Read a teleoperation file (None: the shipped one, the paper's values) through the
+    schema layer (``TeleopFile``); every problem is a ConfigurationError naming the file, the
+    key, the bound and the value given."""
     file = TELEOP_FILE if path is None else Path(path)
+    where = f"teleoperation file {str(file)!r}"
     try:
         data = tomllib.loads(file.read_text(encoding="utf-8"))
     except FileNotFoundError:
-        raise ConfigurationError(f"teleoperation file {str(file)!r} does not exist") from None
+        raise ConfigurationError(f"{where} does not exist") from None
     except (OSError, UnicodeDecodeError) as exc:
-        raise ConfigurationError(f"teleoperation file {str(file)!r}: {exc}") from None
+        raise ConfigurationError(f"{where}: {exc}") from None
     except tomllib.TOMLDecodeError as exc:
-        raise ConfigurationError(f"teleoperation file {str(file)!r} is not TOML: {exc}") from None
-    try:
-        p = Params(data)
-        t = p.table_of("target")
-        target = TargetDynamics(
-            t.number("mass_kg", positive=True), t.number("inertia_kgm2", positive=True)
-        )
-        t.finish()
-        s = p.table_of("slave")
-        slave = SlaveSettings(
-            s.number("length_m", positive=True),
-            s.number("width_m", positive=True),
-            s.number("mass_kg", positive=True),
-            s.number("inertia_kgm2", positive=True),
-            s.number("step_s", 0.0, nonnegative=True),
-        )
-        s.finish()
-        two = _architecture(p, "two_channel")
-        four = _architecture(p, "four_channel")
-        p.finish()
-    except (ParamError, ConfigurationError) as exc:
-        raise ConfigurationError(f"teleoperation file {str(file)!r}: {exc}") from None
-    return TeleopParams(target, slave, two, four, str(file))
+        raise ConfigurationError(f"{where} is not TOML: {exc}") from None
+    _misspelt_axis(data, where)
+    doc: TeleopFile = convert(data, TeleopFile, where=where, error=ConfigurationError)
+    target = TargetDynamics(doc.target.mass_kg, doc.target.inertia_kgm2)
+    return TeleopParams(
+        target, doc.slave, doc.two_channel.gains(), doc.four_channel.gains(), str(file)
+    )
 
 
 def check_controller(name: Any) -> str:
@@ -158,6 +194,18 @@ def check_controller(name: Any) -> str:
 # ---- the laws --------------------------------------------------------------------------------
 
 
+def _observer(name: str, device: DeviceModel) -> HandObserving:
+    """The device's hand-force observer and dynamic model, or DeviceError."""
+    observer = device.capabilities.observer
+    if observer is None:
+        raise DeviceError(
+            f"controller {name!r} needs a device with a dynamic model and a hand force "
+            f"observer (the twin pantograph); device {device.name!r} has none: use "
+            "--controller direct"
+        )
+    return observer
+
+
 def check_law(
     name: Any, device: DeviceModel, teleop: TeleopParams | str | Path | None = None
 ) -> TeleopParams | None:
@@ -166,30 +214,61 @@ def check_law(
     check_controller(name)
     if name == "direct":
         return None
-    rows = getattr(device, "task_inertia_rows", None)
-    if not callable(rows) or not callable(getattr(device, "hand_observer", None)):
-        raise DeviceError(
-            f"controller {name!r} needs a device with a dynamic model and a hand force "
-            f"observer (the twin pantograph); device {device.name!r} has none: use "
-            "--controller direct"
-        )
+    _observer(name, device)
     if device.task_dim != 3:
         raise DeviceError(f"controller {name!r} drives the x, y and alpha of a handle")
     return teleop if isinstance(teleop, TeleopParams) else load_teleop_params(teleop)
 
 
-class ControlLaw:
-    """What the controller calls every cycle instead of the scene (see the module
-    docstring). ``wrench`` returns the handle wrench (N, N, N*m)."""
+class ControlLaw(Protocol):
+    """What the ``Controller`` is given as its ``law``, and what the session reads of it:
+    every law of this module implements all of it."""
+
+    #: the controller's name (``CONTROLLERS``)
+    name: str
+    #: the last cycle's recording columns (``LAW_COLUMNS``)
+    columns: tuple[float, ...]
+
+    def reset(self) -> None:
+        """Forget the run's history (the next ``wrench`` starts afresh)."""
+
+    def wrench(
+        self,
+        q: Sequence[float],
+        pose: Sequence[float],
+        handle_velocity: Sequence[float],
+        hand: Sequence[float],
+        dt: float,
+        clamped: bool,
+    ) -> tuple[float, float, float]:
+        """The handle wrench (N, N, N*m) for joints ``q``, the handle's ``pose``, the
+        observer's ``handle_velocity`` and ``hand`` force, the cycle's ``dt`` (s), and whether
+        the last command was ``clamped`` by a torque limit. Raises a HapticError for a state
+        it refuses (the controller zeroes the command then)."""
+        ...
+
+    def outlines(self) -> list[dict]:
+        """What the live view draws beside the device (``LoopSnapshot.objects``)."""
+        ...
+
+    def slave_findings(self, scene: SceneLike) -> list[str] | None:
+        """The stability guard's findings when the scene acts on a simulated slave, not on
+        the device ([] when it is stable there); None when the scene's force reaches the
+        device through the law, to be judged at the loop's rate like direct rendering."""
+        ...
+
+
+class HandleLaw:
+    """What the laws share: interface control to the target tool over the device's dynamic
+    model (see the module docstring). ``wrench`` returns the handle wrench (N, N, N*m)."""
 
     name = ""
 
     def __init__(self, device: DeviceModel, params: TeleopParams) -> None:
-        rows = device.task_inertia_rows  # type: ignore[attr-defined]
         self.device = device
         self.params = params
         self.target = params.target
-        self._inertia = rows
+        self._inertia = _observer(self.name, device).task_inertia_rows
         #: the last cycle's recording columns (``LAW_COLUMNS``)
         self.columns: tuple[float, ...] = (NAN,) * len(LAW_COLUMNS)
 
@@ -204,11 +283,15 @@ class ControlLaw:
             return []
         return [block_outline(self.params.slave, c[:3], "slave", "#ff9f40")]
 
+    def slave_findings(self, scene: SceneLike) -> list[str] | None:
+        """None: the scene's force reaches the device (see ``ControlLaw``)."""
+        return None
+
     def wrench(
         self,
         q: Sequence[float],
         pose: Sequence[float],
-        velocity: Sequence[float],
+        handle_velocity: Sequence[float],
         hand: Sequence[float],
         dt: float,
         clamped: bool,
@@ -216,7 +299,9 @@ class ControlLaw:
         raise NotImplementedError
 
 
-def block_outline(slave: SlaveSettings, pose, label: str, colour: str) -> dict:
+def block_outline(
+    slave: SlaveSettings, pose: Sequence[float], label: str, colour: str
+) -> dict[str, Any]:
     """The block of ``slave``'s size at ``pose`` (x, y, alpha) as a closed polyline."""
     x, y, a = pose
     c, s = math.cos(a), math.sin(a)
@@ -235,13 +320,14 @@ def _slave_block(params: TeleopParams):
     )
 
 
-class ImpedanceLaw(ControlLaw):
+class ImpedanceLaw(HandleLaw):
     """Interface control, and the scene's contact wrench on the block at the handle's pose
-    fed straight back: M_t Xdd = F_h + F_env."""
+    fed straight back: M_t Xdd = F_h + F_env. The device feels the scene through it, so the
+    stability guard judges the scene as for direct rendering (``slave_findings`` is None)."""
 
     name = "impedance"
 
-    def __init__(self, device: DeviceModel, params: TeleopParams, scene) -> None:
+    def __init__(self, device: DeviceModel, params: TeleopParams, scene: Scene) -> None:
         super().__init__(device, params)
         from host.rendering.body_contact import BodyContacts
 
@@ -257,13 +343,13 @@ class ImpedanceLaw(ControlLaw):
             return []
         return [block_outline(self.params.slave, c[:3], "tool", "#9fd0ff")]
 
-    def wrench(self, q, pose, velocity, hand, dt, clamped):
-        env = self.contacts.wrench(pose, velocity, dt)
+    def wrench(self, q, pose, handle_velocity, hand, dt, clamped):
+        env = self.contacts.wrench(pose, handle_velocity, dt)
         self.columns = (pose[0], pose[1], pose[2], -env[0], -env[1], -env[2])
         return interface_wrench(self._inertia(q), self.target, hand, env)
 
 
-class TeleopLaw(ControlLaw):
+class TeleopLaw(HandleLaw):
     """Interface control and Lawrence's architecture (two- or four-channel) per axis
     between the master and the virtual slave; the slave starts at the master's pose."""
 
@@ -271,7 +357,7 @@ class TeleopLaw(ControlLaw):
         self,
         device: DeviceModel,
         params: TeleopParams,
-        scene,
+        scene: Scene,
         architecture: str,
         rate_hz: float | None = None,
     ) -> None:
@@ -296,7 +382,7 @@ class TeleopLaw(ControlLaw):
     #: the slave's contacts must keep omega h below this (semi-implicit Euler is stable up to 2)
     SLAVE_STABILITY_MARGIN = 1.0
 
-    def slave_findings(self, scene) -> list[str]:
+    def slave_findings(self, scene: SceneLike) -> list[str]:
         """The stability guard's check when the scene acts on the slave, not on the device:
         each effect's declared stiffness K on the slave's corners (all four on one effect,
         each with the block's least effective mass there, 1 / (1/m + r^2/I)) must keep the
@@ -308,7 +394,7 @@ class TeleopLaw(ControlLaw):
         m_eff = 1.0 / (1.0 / s.mass_kg + r2 / s.inertia_kgm2)
         h = self.step_s
         out = []
-        for effect in getattr(scene, "effects", ()):
+        for effect in scene.effects if isinstance(scene, Scene) else ():
             k = effect.stiffness_n_per_m
             if k is None or not k > 0.0:
                 continue
@@ -338,7 +424,7 @@ class TeleopLaw(ControlLaw):
         for axis in self.axes:
             axis.reset()
 
-    def wrench(self, q, pose, velocity, hand, dt, clamped):
+    def wrench(self, q, pose, handle_velocity, hand, dt, clamped):
         slave = self.slave
         if slave is None:  # the slave starts where the master is
             slave = self.slave = self._slave_cls(self._block, self._contacts, tuple(pose))
@@ -347,7 +433,9 @@ class TeleopLaw(ControlLaw):
         master = [0.0, 0.0, 0.0]
         control = [0.0, 0.0, 0.0]
         for i, axis in enumerate(self.axes):
-            out = axis.update(velocity[i], v_s[i], hand[i], f_e[i], dt, master_clamped=clamped)
+            out = axis.update(
+                handle_velocity[i], v_s[i], hand[i], f_e[i], dt, master_clamped=clamped
+            )
             master[i] = out.master
             control[i] = out.slave
         self._advance(slave, control, dt)
@@ -373,7 +461,7 @@ class TeleopLaw(ControlLaw):
 def make_law(
     name: str,
     device: DeviceModel,
-    scene,
+    scene: SceneLike,
     teleop: TeleopParams | str | Path | None = None,
     rate_hz: float | None = None,
 ) -> ControlLaw | None:
@@ -382,8 +470,13 @@ def make_law(
     params = check_law(name, device, teleop)
     if params is None:
         return None
-    if getattr(scene, "dim", 2) != 2:
+    if scene.dim != 2:
         raise ConfigurationError(f"controller {name!r} needs a 2-D scene for the block")
+    if not isinstance(scene, Scene):
+        raise SceneError(
+            f"controller {name!r} puts the scene's effects on a block: it needs a Scene "
+            f"(a scene file, effects), not a {type(scene).__name__}"
+        )
     if name == "impedance":
         return ImpedanceLaw(device, params, scene)
     return TeleopLaw(device, params, scene, name, rate_hz)

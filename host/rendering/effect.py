@@ -15,7 +15,7 @@ from __future__ import annotations
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import Any, ClassVar
 
 from host.rendering.errors import ParamError
 from host.rendering.params import Vector, require_finite_vector, require_positive
@@ -33,6 +33,9 @@ class Effect(ABC):
     dims: ClassVar[tuple[int, ...]] = (2, 3)
     #: the dataclass of the effect's parameters: its fields are the scene file's keys
     params_type: ClassVar[type | None] = None
+    #: the instance of ``params_type`` the effect was built from (None: it keeps none); the
+    #: live view's editor writes it back as the effect's table
+    params: Any = None
 
     def __init__(self, name: str, dim: int) -> None:
         if dim not in self.dims:

@@ -209,9 +209,9 @@ class FemBlockParams:
         require_positive(self, "probe_radius_m")
         if not 0.0 <= self.poisson_ratio < 0.5:
             raise ParamError("poisson_ratio", f"must be in [0, 0.5), got {self.poisson_ratio}")
-        for key in ("cells_x", "cells_y"):
-            if not 2 <= getattr(self, key) <= MAX_CELLS_PER_AXIS:
-                raise ParamError(key, f"must be 2..{MAX_CELLS_PER_AXIS}, got {getattr(self, key)}")
+        for key, cells in (("cells_x", self.cells_x), ("cells_y", self.cells_y)):
+            if not 2 <= cells <= MAX_CELLS_PER_AXIS:
+                raise ParamError(key, f"must be 2..{MAX_CELLS_PER_AXIS}, got {cells}")
         cell = max(self.width_m / self.cells_x, self.height_m / self.cells_y)
         if self.probe_radius_m is not None and self.probe_radius_m < cell:
             raise ParamError(

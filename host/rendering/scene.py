@@ -18,10 +18,13 @@ Shipped scenes are ``available_scenes()`` (the ``host/scenes`` folder of the ins
 package); ``load_scene`` takes such a name or the path of a .toml file. Every problem raises
 SceneError naming the file, the effect and the key.
 
+The file's top level is read through the schema layer (``SceneFile``, ``protocol.schema``),
+each effect's table into its parameter dataclass (``host.rendering.params``).
+
 Per cycle the control loop calls ``scene.force(tip, velocity, dt)``: plain-float tuples in,
 the summed force out, saturated (direction kept) to ``max_force_n`` and zero if anything came
 out non-finite; the last force is kept in ``scene.last_force``. What the loop needs of a scene
-is only ``name``, ``dim`` and ``force`` (``SceneLike``).
+is only ``name``, ``dim`` and ``force`` (``SceneLike``, the one definition of it).
 """
 
 from __future__ import annotations
@@ -29,31 +32,43 @@ from __future__ import annotations
 import math
 import os
 import tomllib
+import types
 from collections.abc import Callable, Iterable, Sequence
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Any, Literal, Protocol, runtime_checkable
 
 from host.rendering.effect import Effect
 from host.rendering.errors import ParamError, SceneError
 from host.rendering.params import Vector, build
 from host.rendering.registry import available_effect_types, lookup_effect
 from host.rendering.vec import saturate
+from protocol.schema import Positive, SchemaError, Strict, convert
 from runtime.shipped import shipped_file, shipped_names
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = "wall"
 
-_SCENE_KEYS = ("name", "description", "dim", "max_force_n", "effects")
 
-
+@runtime_checkable
 class SceneLike(Protocol):
     """What the control loop needs of a scene: ``Scene``, ``FunctionScene``, or any object
-    with these."""
+    with these (``as_scene`` takes it as it is)."""
 
     name: str
     dim: int
 
     def force(self, x: Sequence[float], v: Sequence[float], dt: float) -> Sequence[float]: ...
+
+
+class SceneFile(Strict):
+    """A scene file's top level (the module docstring); each ``[[effects]]`` table is read by
+    ``build_effect``."""
+
+    name: str | None = None  # default: the file's stem
+    description: str = ""
+    dim: Literal[2, 3] | None = None  # None: the caller's (the device's tip)
+    max_force_n: Positive | None = None
+    effects: tuple[dict[str, Any], ...] = ()
 
 
 class Scene:
@@ -176,15 +191,17 @@ def build_effect(
     body = {k: v for k, v in table.items() if k not in ("type", "name")}
     try:
         params = build(params_cls, body, dim=dim, base_dir=base_dir)
-        effect = cls(params, dim, name)
+        effect = cls(params, dim, name)  # type: ignore[call-arg]  # the loader's contract
     except ParamError as exc:
+        if not exc.key:  # a check of the parameters as a whole
+            raise SceneError(f"{where}: {exc.problem}") from None
         raise SceneError(f"{where}: key {exc.key!r}: {exc.problem}") from None
     if not isinstance(effect, Effect) or effect.dim != dim:
         raise SceneError(
             f"{where}: {cls.__qualname__}(params, {dim}, {name!r}) did not build a {dim}-D "
             "Effect; its __init__ must call super().__init__(name, dim)"
         )
-    effect.type_name = kind  # an alias (rigid_wall) reports itself as written
+    effect.type_name = kind  # type: ignore[misc]  # an alias (rigid_wall) reports as written
     return effect
 
 
@@ -201,28 +218,13 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE, dim: int | None = None)
         raise SceneError(f"{path}: cannot read the scene file: {exc.strerror or exc}") from None
     except (tomllib.TOMLDecodeError, UnicodeDecodeError) as exc:
         raise SceneError(f"{path}: not valid TOML: {exc}") from None
-    for key in doc:
-        if key not in _SCENE_KEYS:
-            raise SceneError(
-                f"{path}: key {key!r}: unknown scene key; known: {', '.join(_SCENE_KEYS)}"
-            )
-    name = doc.get("name", path.stem)
-    if not isinstance(name, str):
-        raise SceneError(f"{path}: key 'name': must be a string, got {name!r}")
-    description = doc.get("description", "")
-    if not isinstance(description, str):
-        raise SceneError(f"{path}: key 'description': must be a string, got {description!r}")
-    file_dim = doc.get("dim")
-    if file_dim is not None and (isinstance(file_dim, bool) or file_dim not in (2, 3)):
-        raise SceneError(f"{path}: key 'dim': must be 2 or 3, got {file_dim!r}")
-    max_force = doc.get("max_force_n")
-    if max_force is not None and (
-        isinstance(max_force, bool) or not isinstance(max_force, int | float) or not max_force > 0.0
-    ):
-        raise SceneError(f"{path}: key 'max_force_n': must be a number > 0 N, got {max_force!r}")
-    tables = doc.get("effects", [])
-    if not isinstance(tables, list) or not all(isinstance(t, dict) for t in tables):
-        raise SceneError(f"{path}: key 'effects': must be an array of tables ([[effects]])")
+    try:
+        top: SceneFile = convert(doc, SceneFile)
+    except SchemaError as exc:
+        raise SceneError(f"{path}: key {exc.path!r}: {exc.problem}") from None
+    name = path.stem if top.name is None else top.name
+    file_dim = top.dim
+    tables = top.effects
     if not tables:
         raise SceneError(
             f"{path}: no effects: a scene file needs at least one [[effects]] table "
@@ -247,8 +249,8 @@ def load_scene(name_or_path: str | Path = DEFAULT_SCENE, dim: int | None = None)
         name,
         scene_dim,
         effects,
-        description=description,
-        max_force_n=None if max_force is None else float(max_force),
+        description=top.description,
+        max_force_n=top.max_force_n,
         source=path,
     )
 
@@ -291,10 +293,13 @@ class FunctionScene:
         return f"FunctionScene({self.name!r}, dim={self.dim})"
 
 
+#: callables that carry their own name (a callable object is named after its class)
+_NAMED = (types.FunctionType, types.BuiltinFunctionType, types.MethodType)
+
+
 def _callable_name(fn: object) -> str:
-    name = getattr(fn, "__name__", None)
-    if isinstance(name, str) and name:
-        return name
+    if isinstance(fn, _NAMED) and fn.__name__:
+        return fn.__name__
     return type(fn).__name__
 
 
@@ -339,8 +344,10 @@ def as_scene(spec: object, dim: int) -> SceneLike:
                     f"effects[{i}] {e.name!r} is {e.dim}-D but the device's tip is {dim}-D"
                 )
         return Scene("+".join(e.name for e in spec) or "free space", dim, spec)
-    if isinstance(spec, str | os.PathLike):
+    if isinstance(spec, str):
         return load_scene(spec, dim=dim)
+    if isinstance(spec, os.PathLike):
+        return load_scene(Path(spec), dim=dim)
     if isinstance(spec, type):
         hint = (
             f"pass an instance, {spec.__name__}(params, dim, name)"
@@ -348,8 +355,7 @@ def as_scene(spec: object, dim: int) -> SceneLike:
             else "pass an instance or a function"
         )
         raise SceneError(f"cannot make a scene of the class {spec.__qualname__}: {hint}")
-    force = getattr(spec, "force", None)
-    if callable(force) and hasattr(spec, "dim") and hasattr(spec, "name"):
+    if isinstance(spec, SceneLike) and callable(spec.force):
         if spec.dim != dim:
             raise SceneError(f"scene {spec.name!r} is {spec.dim}-D but the device's tip is {dim}-D")
         return spec  # a Scene, a FunctionScene, or the user's own scene object

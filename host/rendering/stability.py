@@ -24,11 +24,11 @@ value at this rate while the other figure is kept, the other figure's limit when
 alone also works, and the lowest passive rate. Each finding (``StabilityFinding``) carries
 these numbers and prints as one line of advice.
 
-Effects the guard cannot judge: an effect (or a scene without ``effects``, such as a
-``FunctionScene`` wrapping a callable) that declares neither ``stiffness_n_per_m`` nor
-``damping_ns_per_m`` (both None), or declares something that is not a number >= 0, is
-skipped and named in the report's ``unchecked`` list (``UncheckedEffect``, printed by
-``notes``); one that declares only one of them is judged with the other as 0.
+Effects the guard cannot judge: an effect (or a scene other than a ``Scene``, such as a
+``FunctionScene`` wrapping a callable, judged as a whole) that declares neither
+``stiffness_n_per_m`` nor ``damping_ns_per_m`` (both None), or declares something that is not
+a number >= 0, is skipped and named in the report's ``unchecked`` list (``UncheckedEffect``,
+printed by ``notes``); one that declares only one of them is judged with the other as 0.
 
 The device damping: ``DEFAULT_DEVICE_DAMPING_NS_PER_M`` = 3.0 N s/m stands for the physical
 damping the loop can count on at the tool, the mechanism's viscous friction plus the grasping
@@ -44,12 +44,11 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import TYPE_CHECKING, Literal
+from typing import Literal, Protocol, runtime_checkable
 
+from host.rendering.effect import Effect
 from host.rendering.errors import SceneError
-
-if TYPE_CHECKING:
-    from host.rendering.scene import SceneLike
+from host.rendering.scene import FunctionScene, Scene, SceneLike
 
 #: physical damping at the tool assumed by the guard (N s/m); see the module docstring
 DEFAULT_DEVICE_DAMPING_NS_PER_M = 3.0
@@ -209,8 +208,22 @@ class _Unjudged(Exception):
     """Internal: why an effect's figures cannot be judged."""
 
 
-def _declared(obj: object, attr: str) -> float | None:
-    value = getattr(obj, attr, None)
+@runtime_checkable
+class DeclaresStiffness(Protocol):
+    """A scene judged as a whole (not a ``Scene``: a ``FunctionScene``, a user's own scene
+    object) that declares the largest stiffness K (N/m) it presents."""
+
+    stiffness_n_per_m: float | None
+
+
+@runtime_checkable
+class DeclaresDamping(Protocol):
+    """A scene judged as a whole that declares the largest |B| (N s/m) it presents."""
+
+    damping_ns_per_m: float | None
+
+
+def _declared(value: object, attr: str) -> float | None:
     if value is None:
         return None
     if isinstance(value, bool) or not isinstance(value, int | float) or math.isnan(value):
@@ -220,16 +233,22 @@ def _declared(obj: object, attr: str) -> float | None:
     return float(value)
 
 
-def _figures(obj: object) -> _Figures:
-    """(K, own |B|, |B| counted at T) of an effect or scene; raises _Unjudged."""
-    k = _declared(obj, "stiffness_n_per_m")
-    b0 = _declared(obj, "damping_ns_per_m")
+def _figures(obj: Effect | SceneLike) -> _Figures:
+    """(K, own |B|, |B| counted at T) of an effect or of a scene judged as a whole; raises
+    _Unjudged."""
+    if isinstance(obj, Effect):
+        stiffness, damping = obj.stiffness_n_per_m, obj.damping_ns_per_m
+    else:
+        stiffness = obj.stiffness_n_per_m if isinstance(obj, DeclaresStiffness) else None
+        damping = obj.damping_ns_per_m if isinstance(obj, DeclaresDamping) else None
+    k = _declared(stiffness, "stiffness_n_per_m")
+    b0 = _declared(damping, "damping_ns_per_m")
     if k is None and b0 is None:
         raise _Unjudged("it declares neither stiffness_n_per_m nor damping_ns_per_m")
     k = 0.0 if k is None else k
     b0 = 0.0 if b0 is None else abs(b0)
-    virtual = getattr(obj, "virtual_damping_ns_per_m", None)
-    if callable(virtual):
+    if isinstance(obj, Effect):  # the damping its discretisation adds at the period
+        virtual = obj.virtual_damping_ns_per_m
 
         def counted(period: float) -> float:
             return abs(float(virtual(period)))
@@ -280,6 +299,7 @@ def _finding(
     room = b - b0  # what the effect's own damping leaves of b
     max_k = room / per_k if room > 0.0 else 0.0
     max_b = max(0.0, b - stiff_share)
+    parameter: Parameter
     if room <= 0.0 or k == 0.0:
         parameter, value, limit = "damping_ns_per_m", b0, max_b
     elif max_b <= 0.0 or stiff_share >= b0:
@@ -306,8 +326,9 @@ def _finding(
     )
 
 
-def _kind(obj: object) -> str:
-    kind = getattr(obj, "type_name", "")
+def _kind(obj: Effect | SceneLike) -> str:
+    """The effect's type as a scene file names it, "function", or the object's class."""
+    kind = obj.type_name if isinstance(obj, Effect | FunctionScene) else ""
     return kind if isinstance(kind, str) and kind else type(obj).__name__
 
 
@@ -323,8 +344,9 @@ def check_stability(
     ``device_damping`` (N s/m), as a ``StabilityReport``: a sequence of findings, empty when
     all judged effects are passive, and the effects it could not judge in ``unchecked``.
 
-    A scene without ``effects`` (a ``FunctionScene``, a user's own scene object) is judged as
-    one effect by its own ``stiffness_n_per_m`` and ``damping_ns_per_m``, if it has them.
+    A scene other than a ``Scene`` (a ``FunctionScene``, a user's own scene object) is judged
+    as one effect by its own ``stiffness_n_per_m`` and ``damping_ns_per_m``, if it has them
+    (``DeclaresStiffness``, ``DeclaresDamping``).
     ``mode="warn"`` returns the report for the caller to show; ``mode="refuse"`` raises
     SceneError with every finding's advice if there is any.
     """
@@ -335,14 +357,15 @@ def check_stability(
     if mode not in ("warn", "refuse"):
         raise SceneError(f"mode must be 'warn' or 'refuse', got {mode!r}")
     period = 1.0 / rate_hz
-    name = str(getattr(scene, "name", type(scene).__name__))
-    effects = getattr(scene, "effects", None)
-    members = tuple(effects) if effects is not None else (scene,)
+    name = str(scene.name)
+    members: tuple[Effect | SceneLike, ...] = (
+        scene.effects if isinstance(scene, Scene) else (scene,)
+    )
     findings: list[StabilityFinding] = []
     unchecked: list[UncheckedEffect] = []
     judged: list[_Figures] = []
     for effect in members:
-        label = str(getattr(effect, "name", "")) or _kind(effect)
+        label = str(effect.name) or _kind(effect)
         try:
             figures = _figures(effect)
         except _Unjudged as why:

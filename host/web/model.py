@@ -30,8 +30,13 @@ from typing import Any
 
 import numpy as np
 
+from devices.base import DeviceModel
+from devices.planar3 import Planar3R
+from host.rendering.effect import Effect
 from host.rendering.errors import SceneError
-from host.rendering.scene import load_scene
+from host.rendering.pixel_grid import PixelGrid, PixelType
+from host.rendering.scene import Scene, SceneLike, load_scene
+from host.telemetry import LoopSnapshot, Percentiles
 
 #: effect types drawn as contacts (the geometry ``contacts`` knows)
 CONTACT_TYPES = ("plane", "rigid_wall", "rough_wall", "sphere", "box")
@@ -52,23 +57,25 @@ def _vec(values: Sequence[float]) -> list[float | None]:
     return [finite(v) for v in values]
 
 
-def _pct(p) -> dict[str, float | None]:
+def _pct(p: Percentiles) -> dict[str, float | None]:
     return {k: finite(v) for k, v in p.as_dict().items()}
 
 
-def link_points(model, q: Sequence[float]) -> list[list[list[float]]]:
-    """The model's ``link_points(q)`` as lists (empty without the method, or where the
-    joints are not finite or the kinematics has no solution there)."""
-    fn = getattr(model, "link_points", None)
-    if fn is None or not q or not all(math.isfinite(x) for x in q):
+def link_points(model: DeviceModel, q: Sequence[float]) -> list[list[list[float]]]:
+    """The model's ``link_points(q)`` as lists (empty for a model that cannot draw its links,
+    or where the joints are not finite or the kinematics has no solution there)."""
+    drawing = model.capabilities.drawing
+    if drawing is None or not q or not all(math.isfinite(x) for x in q):
         return []
     try:
-        return [[[float(c) for c in p] for p in line] for line in fn(q)]
+        return [[[float(c) for c in p] for p in line] for line in drawing.link_points(q)]
     except Exception:  # a drawing aid only
         return []
 
 
-def encode_snapshot(snapshot, model=None, doc: dict | None = None) -> dict[str, Any]:
+def encode_snapshot(
+    snapshot: LoopSnapshot, model: DeviceModel | None = None, doc: dict | None = None
+) -> dict[str, Any]:
     """One snapshot as the page reads it. ``model``: a device model of the view's own (for
     the links); ``doc``: the scene as the view knows it (for the contact depths)."""
     s = snapshot
@@ -91,7 +98,7 @@ def encode_snapshot(snapshot, model=None, doc: dict | None = None) -> dict[str, 
             "overruns": s.overruns,
         },
         "tip": tip,
-        "q": _vec(getattr(s, "q", ())),
+        "q": _vec(s.q),
         "force": _vec(s.force),
         "torques": _vec(s.torques),
         "torque_limits": _vec(s.torque_limits),
@@ -101,12 +108,12 @@ def encode_snapshot(snapshot, model=None, doc: dict | None = None) -> dict[str, 
         "transport": s.transport,
         "device": s.device,
         "scene": s.scene,
-        "scene_version": getattr(s, "scene_version", 0),
+        "scene_version": s.scene_version,
     }
-    out["links"] = link_points(model, getattr(s, "q", ())) if model is not None else []
+    out["links"] = link_points(model, s.q) if model is not None else []
     # drawn by the 2-D view as they come: what a controller may publish beside the device
     # (a virtual slave and its environment, say), each {"kind", "points", ...} in m
-    out["objects"] = list(getattr(s, "objects", ()) or ())
+    out["objects"] = list(s.objects)
     pos = tuple(x for x in s.tip) if s.tip and all(v is not None for v in tip) else ()
     fmag = math.hypot(*s.force) if s.force else 0.0
     pressing = math.isfinite(fmag) and fmag > 1e-6
@@ -122,7 +129,7 @@ def encode_snapshot(snapshot, model=None, doc: dict | None = None) -> dict[str, 
 # ---- the device ------------------------------------------------------------------------------
 
 
-def _tips(model, joints) -> list[tuple[float, ...]]:
+def _tips(model: DeviceModel, joints) -> list[tuple[float, ...]]:
     out = []
     for q in joints:
         try:
@@ -134,23 +141,21 @@ def _tips(model, joints) -> list[tuple[float, ...]]:
     return out
 
 
-def workspace_bounds(model, dim: int) -> tuple[list[float], list[float]]:
+def workspace_bounds(model: DeviceModel, dim: int) -> tuple[list[float], list[float]]:
     """A box (m) round the device's workspace, for drawing and editing: its sampled reach
-    (``sample_joints``) or the arm's reach, the links at home, and the home tip +- 60 mm."""
+    (``sample_joints``), the planar arm's reach, the links at home, and the home tip +- 60
+    mm."""
     home = model.home()
     points = list(_tips(model, [home]))
     for line in link_points(model, home):
         points.extend(tuple(p) for p in line)
-    lengths = getattr(model, "link_lengths", None)
-    if lengths is not None and dim == 2:  # a serial arm: its reachable half disc
-        r = float(sum(lengths))
+    if isinstance(model, Planar3R) and dim == 2:  # a serial arm: its reachable half disc
+        r = float(sum(model.link_lengths))
         points += [(0.0, -r), (r, r)]
-    sample = getattr(model, "sample_joints", None)
-    if sample is not None:
-        try:
-            points.extend(_tips(model, sample(np.random.default_rng(0), 200)))
-        except Exception:  # a drawing aid only
-            pass
+    try:
+        points.extend(_tips(model, model.sample_joints(np.random.default_rng(0), 200)))
+    except Exception:  # a drawing aid only
+        pass
     if points:
         c = points[0]
         points += [tuple(x + d for x in c[:dim]) for d in (-0.06, 0.06)]
@@ -160,14 +165,16 @@ def workspace_bounds(model, dim: int) -> tuple[list[float], list[float]]:
     return [round(x - margin, 3) for x in lo], [round(x + margin, 3) for x in hi]
 
 
-def device_info(model, *, name: str, dim: int, joint_units: Sequence[str], **extra) -> dict:
+def device_info(
+    model: DeviceModel, *, name: str, dim: int, joint_units: Sequence[str], **extra
+) -> dict:
     """What the page needs once about the device."""
     lo, hi = workspace_bounds(model, dim)
     home = model.home()
     home_tip = _tips(model, [home])
     info = {
         "device": name,
-        "family": getattr(model, "name", name),
+        "family": model.name or name,
         "dim": dim,
         "n_joints": model.n_joints,
         "joint_units": list(joint_units),
@@ -177,7 +184,7 @@ def device_info(model, *, name: str, dim: int, joint_units: Sequence[str], **ext
         # the editing plane: x-y for a planar device, x-z (the SPBS paper's Fig. 16 wall
         # seen side on) through the tool for a 3-D one
         "edit_axes": [0, 1] if dim == 2 else [0, 2],
-        "has_links": hasattr(model, "link_points"),
+        "has_links": model.capabilities.drawing is not None,
     }
     info.update(extra)
     return info
@@ -211,20 +218,22 @@ def _table(params) -> dict[str, Any]:
     return out
 
 
-def effect_table(effect) -> dict[str, Any]:
+def effect_table(effect: Effect) -> dict[str, Any]:
     """An effect as a ``[[effects]]`` table: its type, name and parameters."""
-    kind = getattr(effect, "type_name", "") or type(effect).__name__
+    kind = effect.type_name or type(effect).__name__
     table: dict[str, Any] = {"type": kind, "name": effect.name}
-    params = getattr(effect, "params", None)
-    if params is not None and dataclasses.is_dataclass(params):
+    params = effect.params
+    if dataclasses.is_dataclass(params) and not isinstance(params, type):
         table.update(_table(params))
     return table
 
 
-def scene_doc(scene) -> dict[str, Any]:
+def scene_doc(scene: SceneLike) -> dict[str, Any]:
     """The doc of a scene: the file's own tables when it came from one, else its effects'
-    parameters; a scene without effects (a function) is an empty doc with its name."""
-    source = getattr(scene, "source", None)
+    parameters; any other scene (a function) is an empty doc with its name."""
+    if not isinstance(scene, Scene):
+        return {"name": scene.name, "dim": scene.dim, "effects": []}
+    source = scene.source
     if source is not None:
         try:
             with Path(source).open("rb") as f:
@@ -236,11 +245,11 @@ def scene_doc(scene) -> dict[str, Any]:
         except (OSError, tomllib.TOMLDecodeError):
             pass
     doc = {"name": scene.name, "dim": scene.dim, "effects": []}
-    for e in getattr(scene, "effects", ()):
+    for e in scene.effects:
         doc["effects"].append(effect_table(e))
-    if getattr(scene, "max_force_n", None) is not None:
+    if scene.max_force_n is not None:
         doc["max_force_n"] = scene.max_force_n
-    if getattr(scene, "description", ""):
+    if scene.description:
         doc["description"] = scene.description
     return doc
 
@@ -422,8 +431,8 @@ def contacts(x: Sequence[float], doc: dict[str, Any] | None) -> list[dict[str, A
             continue
         name = str(table.get("name", table.get("type", "")))
         if table.get("type") == "pixel_grid":
-            for what, depth in _grid_walls(table, x):
-                out.append({"effect": f"{name}: {what}", "depth_m": depth})
+            for what, wall_depth in _grid_walls(table, x):
+                out.append({"effect": f"{name}: {what}", "depth_m": wall_depth})
             continue
         depth = _depth(table, x)
         if depth is not None:
@@ -453,11 +462,8 @@ def inspect_at(doc: dict[str, Any], point: Sequence[float], dim: int) -> dict[st
             "force_n": _vec(force),
             "params": {k: v for k, v in table.items() if k not in ("type", "name", "areas")},
         }
-        channels = getattr(effect, "channels", None)
-        if callable(channels):
-            from host.rendering.pixel_grid import PixelType
-
-            ch = channels(x)
+        if isinstance(effect, PixelGrid):
+            ch = effect.channels(x)
             row["pixel"] = {
                 "type": PixelType(int(ch[0])).name.lower(),
                 "f_n": _vec(ch[1:3]),
@@ -492,15 +498,14 @@ def _outside(table: dict[str, Any], x: Sequence[float]) -> tuple[float, ...] | N
     return tuple(xi + (depth + 0.002) * ni for xi, ni in zip(x, n, strict=False))
 
 
-def effect_maps(scene) -> list[dict[str, Any]]:
+def effect_maps(scene: Scene) -> list[dict[str, Any]]:
     """Each pixel grid of ``scene`` as its effect map (channel 0, the pixel type), cut down
     to at most ``MAP_MAX_PIXELS`` a side, for the 2-D view to draw under the tool."""
     out = []
-    for effect in getattr(scene, "effects", ()):
-        to_array = getattr(effect, "to_array", None)
-        if not callable(to_array) or getattr(effect, "type_name", "") != "pixel_grid":
+    for effect in scene.effects:
+        if not isinstance(effect, PixelGrid):
             continue
-        types = to_array()[:, :, 0].astype(np.uint8)
+        types = effect.to_array()[:, :, 0].astype(np.uint8)
         step = max(1, math.ceil(max(types.shape) / MAP_MAX_PIXELS))
         small = types[::step, ::step]
         pixel = effect.params.pixel_m * step

@@ -23,11 +23,16 @@ from host.control.lawrence import (
 )
 from host.control.teleop import (
     CONTROLLERS,
+    LAW_COLUMNS,
     TELEOP_FILE,
+    ControlLaw,
     check_controller,
     check_law,
     load_teleop_params,
+    make_law,
 )
+from host.rendering.errors import SceneError
+from host.rendering.scene import FunctionScene, load_scene
 from protocol.errors import ConfigurationError, HapticError
 
 FULL = AxisGains(
@@ -220,6 +225,9 @@ def test_a_changed_file_is_read_and_x_may_differ_from_y(tmp_path) -> None:
         (("cs = [40.0, 400.0]", "cs = [40.0]"), "two_channel.y.cs"),
         (("adaptive_min = 0.0", "adaptive_min = 0.0\nstiff = 3"), "stiff"),
         (("[four_channel.alpha]", "[four_channel.beta]"), "four_channel.alpha"),
+        (("step_s = 0.0", "step_s = -0.001"), "slave.step_s must be a number >= 0, got -0.001"),
+        (("adaptive_min = 0.0", "adaptive_min = nan"), "four_channel.y.adaptive_min"),
+        (("[slave]", "[slav]"), "slav is not a known key"),
     ],
 )
 def test_a_bad_file_names_the_file_and_the_key(tmp_path, edit, message) -> None:
@@ -246,3 +254,23 @@ def test_controllers_are_checked_by_name_and_device() -> None:
         check_law("four-channel", load_device("spbs"))
     assert isinstance(info.value, HapticError)
     assert check_law("four-channel", load_device("twin_pantograph")).target.mass_kg == 2.0
+
+
+def test_every_law_implements_the_control_law_and_says_where_its_scene_is_judged() -> None:
+    twin = load_device("twin_pantograph")
+    scene = load_scene("peg-in-hole", dim=2)
+    tool = make_law("impedance", twin, scene)
+    slave = make_law("four-channel", twin, scene, rate_hz=500.0)
+    laws: list[ControlLaw] = [tool, slave]  # what the type checker holds them to
+    for law in laws:
+        assert law.name in CONTROLLERS and len(law.columns) == len(LAW_COLUMNS)
+        assert law.outlines() == []  # nothing to draw before the first cycle
+        law.reset()
+    # the tool's contact wrench reaches the device: judged at the loop's rate, as direct
+    # rendering; the slave's contacts are judged on the slave
+    assert tool.slave_findings(scene) is None
+    assert slave.slave_findings(scene) == []
+    with pytest.raises(SceneError, match="needs a Scene"):
+        make_law("impedance", twin, FunctionScene(lambda x, v, dt: (0.0, 0.0), 2))
+    with pytest.raises(ConfigurationError, match="2-D scene"):
+        make_law("impedance", twin, load_scene("wall", dim=3))

@@ -192,3 +192,35 @@ def test_a_scene_built_in_python_may_be_empty_free_space():
     assert free.force((0.1, 0.2, 0.3), (1.0, 0.0, 0.0), 1e-3) == (0.0, 0.0, 0.0)
     with pytest.raises(SceneError, match=r"effects\[0\] is a str, not an Effect"):
         Scene("bad", 3, ["wall"])
+
+
+def test_a_parameter_error_is_the_schema_layers_error_and_a_scene_error():
+    """One error for a value that does not match its schema, whichever file it is in: a
+    scene's parameter error is a ``protocol.schema.SchemaError`` (key = path) and a
+    SceneError, built in Python as read from a file."""
+    from host.rendering.contacts import PlaneParams
+    from host.rendering.errors import ParamError
+    from protocol.schema import SchemaError
+
+    with pytest.raises(ParamError) as err:
+        PlaneParams(point_m=(0.0, 0.0, 0.0), normal=(0.0, 0.0, 1.0), stiffness_n_per_m=-1.0)
+    e = err.value
+    assert isinstance(e, SchemaError) and isinstance(e, SceneError)
+    assert e.key == e.path == "stiffness_n_per_m"
+    assert e.problem == "must be finite and >= 0, got -1.0"
+    assert str(e) == "stiffness_n_per_m: must be finite and >= 0, got -1.0"
+
+
+def test_the_top_level_is_read_by_the_schema_with_the_bound_and_the_value(tmp_path):
+    body = WALL.format(k=1.0)
+    for top, key, words in (
+        ("max_force_n = -1\n", "max_force_n", "must be a number > 0, got -1"),
+        ("max_force_n = nan\n", "max_force_n", "must be a finite number, got nan"),
+        ("name = 3\n", "name", "must be a string, got 3"),
+        ("dim = 4\n", "dim", "must be 2 or 3, got 4"),
+    ):
+        text = error(write(tmp_path, top + body.replace("dim = 3\n", "", 1)))
+        assert f"key {key!r}: {words}" in text, text
+    text = error(write(tmp_path, body + "[[effects]]\ntype = 'plane'\npoint_m = 3\n"))
+    assert "effects[1] (type 'plane', name 'plane'): key 'point_m'" in text
+    assert "must be an array, got 3" in text
