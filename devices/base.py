@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from devices.capabilities import Capabilities
-from protocol.counts import unwrap_int16
+from protocol.counts import unwrap_int16_all
 from protocol.errors import ConfigurationError
 
 TWO_PI = 2.0 * math.pi
@@ -150,15 +150,18 @@ class CountUnwrapper:
     __slots__ = ("_last", "_total")
 
     def __init__(self, channels: int = 4) -> None:
-        self._last: list[int | None] = [None] * channels
-        self._total = [0] * channels
+        self._last: Sequence[int] | None = None
+        self._total: tuple[int, ...] = (0,) * channels
 
-    def update(self, raw: Sequence[int]) -> list[int]:
-        last, total = self._last, self._total
-        for i, value in enumerate(raw):
-            prev = last[i]
-            total[i] = value if prev is None else unwrap_int16(prev, value, total[i])
-            last[i] = value
+    def update(self, raw: Sequence[int]) -> tuple[int, ...]:
+        """The unbounded counts after the readings ``raw`` (the first readings are taken as
+        they are)."""
+        last = self._last
+        if last is None:
+            total = self._total = tuple(raw)
+        else:
+            total = self._total = tuple(unwrap_int16_all(last, raw, self._total))
+        self._last = raw
         return total
 
 
@@ -181,6 +184,8 @@ class DeviceModel(ABC):
     #: None means all of them (the twin pantograph's third component is a rotation). Read
     #: ``scene_dim``, which resolves None.
     position_dim: int | None = None
+    #: trailing joints a user may leave out (filled from ``home()``; SPBS's handle roll)
+    n_optional_joints: int = 0
     #: condition number above which a force is faded out, and above which it is refused
     condition_fade_start: float = 50.0
     condition_limit: float = 500.0

@@ -7,6 +7,10 @@ built (``DeviceModel.capabilities``), so that no caller probes a model with ``ge
 - ``GravityModel``: the joint torques that hold the mechanism's weight (HIPHAD, the HIPHAD
   paper, eq. (12)-(15)); ``carries_weight`` says whether a loop adds them by default.
 - ``LinkDrawing``: the mechanism's links as polylines at a configuration (the live view).
+- ``LeverArm``: the joint torques of a force applied at a point of the handle other than
+  the tip (SPBS, the SPBS paper, section 2.3).
+- ``Homable``: relative encoders homed against mechanical stops (HIPHAD, the HIPHAD paper,
+  section 4): the homing procedure's core and the model re-zeroed by its result.
 """
 
 from __future__ import annotations
@@ -54,6 +58,25 @@ class LinkDrawing(Protocol):
     def link_points(self, q: Sequence[float]) -> list[list[Any]]: ...
 
 
+@runtime_checkable
+class LeverArm(Protocol):
+    """A device whose handle takes a force at any point along it."""
+
+    def torques_for_force_at(
+        self, q: Sequence[float], point: Sequence[float], force: Sequence[float]
+    ) -> Any: ...
+
+
+@runtime_checkable
+class Homable(Protocol):
+    """A device homed against its stops: ``homing()`` the procedure's state machine,
+    ``rezeroed(result)`` the same model with the encoder offsets homing found."""
+
+    def homing(self) -> Any: ...
+
+    def rezeroed(self, result: Any) -> Any: ...
+
+
 @dataclass(frozen=True, slots=True)
 class Capabilities:
     """What one built model can do beyond the ``DeviceModel`` interface (None: it cannot)."""
@@ -61,6 +84,8 @@ class Capabilities:
     observer: HandObserving | None = None
     gravity: GravityModel | None = None
     drawing: LinkDrawing | None = None
+    homing: Homable | None = None
+    lever: LeverArm | None = None
 
     @classmethod
     def of(cls, model: object) -> Capabilities:
@@ -69,4 +94,6 @@ class Capabilities:
             observer=model if isinstance(model, HandObserving) else None,
             gravity=model if isinstance(model, GravityModel) else None,
             drawing=model if isinstance(model, LinkDrawing) else None,
+            homing=model if isinstance(model, Homable) else None,
+            lever=model if isinstance(model, LeverArm) else None,
         )

@@ -18,7 +18,7 @@ from devices import available_devices
 def describe(model: host.DeviceModel, q) -> str:
     tip = model.tip(q)
     jac = model.tip_jacobian(q)
-    pdim = len(tip) if model.position_dim is None else model.position_dim
+    pdim = model.scene_dim
     force = [0.0] * model.task_dim
     force[pdim - 1] = -1.0  # 1 N along the last position axis
     tau = model.joint_torques(q, force)

@@ -19,10 +19,11 @@ from importlib import metadata as _metadata
 
 from devices import DeviceModel, load_device
 from devices import register_family as register_device_family
-from host.device import DeviceMismatchError, HapticDevice, connect
 from host.drivers import Driver, available_drivers, register_driver
+from host.options import LinkOptions, OptionError
 from host.rendering import Effect, Scene, as_scene, load_scene, register_effect
 from host.results import DeviceState, Outcome, RunResult
+from host.session import DeviceMismatchError, HapticDevice, connect
 from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
 
 try:
@@ -41,6 +42,8 @@ __all__ = [
     "HapticError",
     "HapticTimeoutError",
     "LinkLostError",
+    "LinkOptions",
+    "OptionError",
     "Outcome",
     "RunResult",
     "Scene",

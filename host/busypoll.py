@@ -23,8 +23,9 @@ import time
 
 from host.link import LockStepCore
 from host.transport import connect_error
-from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
+from protocol.errors import HapticError, HapticTimeoutError, LinkLostError
 from protocol.framing import FrameReassembler
+from runtime.options import check_transport
 
 clock = time.perf_counter
 INF = float("inf")
@@ -37,9 +38,7 @@ class BusyPollLink:
     spins = True
 
     def __init__(self, kind: str, host: str, port: int) -> None:
-        if kind not in ("udp", "tcp"):
-            raise ConfigurationError(f"transport must be udp or tcp, got {kind!r}")
-        self.kind = kind
+        self.kind = check_transport(kind)
         self.host = host
         self.port = port
         self.sock: socket.socket | None = None

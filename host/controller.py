@@ -1,34 +1,48 @@
-"""The control loop's pure core: ``cycle(counts, now) -> volts`` (docs/design.md, the host
-row of the data flow; the SPBS paper, section 4: counts, kinematics, collision, force mapping).
+"""The controller, the cycle's middle stage: ``Controller.cycle(sample) -> Command``
+(docs/design.md, "One cycle"; the SPBS paper, section 4: counts, kinematics, collision, force
+mapping).
 
 One cycle: unwrap the 16-bit counts, counts to joint coordinates, forward kinematics to the
 tip, a filtered tip velocity, the scene's force at the tip, the joint torques of that force
 (the device's static map, e.g. tau = J^-T (r x F) for SPBS, eq (39)), a direction-preserving
 torque limit (all joints scaled by one factor so that no motor exceeds its limit, default
-100 mNm per motor), torques to currents to amplifier volts. No I/O and no clock: the adapter
-passes ``now``. A device that carries its weight (HIPHAD) has its gravity torques (the HIPHAD
-paper, eq. (12)-(15)) added to the torques of the force, before the limit.
+100 mNm per motor), torques to currents to amplifier volts, one per joint (the link core pads
+the wire's other channels). No I/O and no clock: the sample carries its time. A device that
+carries its weight (HIPHAD) has its gravity torques (the HIPHAD paper, eq. (12)-(15)) added to
+the torques of the force, before the limit.
 
-A device with a hand-force observer (the twin pantograph: ``hand_observer``, the
+A device with a hand-force observer (the twin pantograph: ``capabilities.observer``, the
 planar-environment paper's eq (3)) has it stepped every cycle with the joint angles and the
 torques last applied: ``hand`` (the hand's wrench on the handle) and ``handle_velocity``. A
 control ``law`` (``host.control.teleop``: interface control, a virtual slave, teleoperation)
 then replaces the scene's force at the tip: it returns the whole handle wrench, moment
 included.
 
+Everything the controller is told comes in the ``Sample`` (the box's fault flag, the ADC
+codes, the period error) or as an argument (``armed``: the stability guard has accepted the
+scene); what it decides goes out in the ``Command`` (with the record row when recording). It
+also keeps the state last sensed and commanded, which the session reads for snapshots.
+
 Safety: if anything non-finite comes out of the kinematics or the scene, or forward
-kinematics has no valid solution, the cycle commands zero and says why (``last_fault``);
-it never raises on the hot path.
+kinematics has no valid solution, the cycle commands zero and says why (``Command.fault``,
+``last_fault``); it never raises on the hot path.
 """
 
 from __future__ import annotations
 
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
 from devices.base import CountUnwrapper, DeviceError, DeviceModel
+from devices.capabilities import HandObserver
+from host.cycle import Command, Sample
 from protocol.adc import monitor_currents
 from protocol.errors import HapticError
+
+if TYPE_CHECKING:
+    from host.control.teleop import ControlLaw
+    from host.rendering.scene import SceneLike
 
 NAN = float("nan")
 ZERO_VOLTS = (0.0, 0.0, 0.0, 0.0)
@@ -37,17 +51,9 @@ ZERO_VOLTS = (0.0, 0.0, 0.0, 0.0)
 OBSERVER_RESTART_S = 0.005
 _NO_TURN = (NAN, NAN)
 _NO_SLAVE = (NAN,) * 6
+_NAN4 = (NAN, NAN, NAN, NAN)
 #: cut-off of the first-order filter on the finite-difference tip velocity
 DEFAULT_VELOCITY_CUTOFF_HZ = 100.0
-
-
-class SceneLike:
-    """What the controller needs of a scene (``host.rendering.scene.Scene``)."""
-
-    name: str
-    dim: int
-
-    def force(self, x: tuple, v: tuple, dt: float) -> tuple: ...  # pragma: no cover
 
 
 def limit_torques(tau: Sequence[float], limits: Sequence[float]) -> tuple[tuple[float, ...], float]:
@@ -65,13 +71,14 @@ def limit_torques(tau: Sequence[float], limits: Sequence[float]) -> tuple[tuple[
 
 
 def gravity_compensation_for(device: DeviceModel, requested: bool | None) -> bool:
-    """Whether a loop adds ``device.gravity_torques(q)`` to the torques of the rendered force:
-    ``requested`` if given, else whether the device carries its weight (``carries_weight``,
-    e.g. HIPHAD). Asking for it on a device without a gravity model is a DeviceError."""
-    able = callable(getattr(device, "gravity_torques", None))
+    """Whether a loop adds the device's gravity torques (``capabilities.gravity``) to the
+    torques of the rendered force: ``requested`` if given, else whether the device carries
+    its weight (e.g. HIPHAD). Asking for it on a device without a gravity model is a
+    DeviceError."""
+    gravity = device.capabilities.gravity
     if requested is None:
-        return able and bool(getattr(device, "carries_weight", False))
-    if requested and not able:
+        return gravity is not None and bool(gravity.carries_weight)
+    if requested and gravity is None:
         raise DeviceError(
             f"device {device.name!r} has no gravity model (gravity_torques): it cannot be "
             "gravity-compensated"
@@ -80,14 +87,14 @@ def gravity_compensation_for(device: DeviceModel, requested: bool | None) -> boo
 
 
 class Controller:
-    """The haptic loop's pure core for one device: ``sense`` turns a sample into the device's
-    state, ``command_force`` / ``command_torques`` turn a force or joint torques into the
-    volts to send (limit and safety rules applied), and ``cycle`` is both around a scene.
+    """The haptic loop's controller for one device: ``sense`` turns a sample into the
+    device's state, ``command_force`` / ``command_wrench`` / ``command_torques`` turn a force,
+    a wrench or joint torques into the ``Command`` to send (limit and safety rules applied),
+    and ``cycle`` is both around a scene.
 
     ``scene`` may be None for a loop the user owns (``HapticDevice.step``); then ``cycle``
-    only senses and returns None, and the user's command goes out through ``command_*``.
-    ``armed`` False renders nothing (zero commands, zero recorded force) while the loop
-    still runs in full, so that its rate can be measured before a scene is accepted.
+    only senses and returns None, and the user's command is built by ``command_*``.
+    ``record``: build each command's record row (the recording is on).
     """
 
     def __init__(
@@ -97,23 +104,23 @@ class Controller:
         *,
         torque_limits: Sequence[float] | None = None,
         velocity_cutoff_hz: float = DEFAULT_VELOCITY_CUTOFF_HZ,
-        record: Callable[[tuple], object] | None = None,
-        armed: bool = True,
+        record: bool = False,
         gravity_compensation: bool | None = None,
-        law=None,
+        law: ControlLaw | None = None,
     ) -> None:
         self.device = device
         #: the control law that replaces the scene's force (None: direct rendering)
         self.law = law
-        make_observer = getattr(device, "hand_observer", None)
-        self._make_observer = make_observer if callable(make_observer) else None
+        observing = device.capabilities.observer
+        self._make_observer = observing.hand_observer if observing is not None else None
         #: add the device's gravity torques to every rendered force's torques (None: when the
-        #: device carries its weight, ``carries_weight`` and ``gravity_torques``)
+        #: device carries its weight)
         self.gravity_compensation = gravity_compensation_for(device, gravity_compensation)
-        self._gravity = device.gravity_torques if self.gravity_compensation else None
+        gravity = device.capabilities.gravity
+        self._gravity = gravity.gravity_torques if self.gravity_compensation and gravity else None
         self.scene = scene
         self.n_joints = device.n_joints
-        self.position_dim = getattr(device, "position_dim", None) or device.task_dim
+        self.position_dim = device.scene_dim
         if scene is not None and scene.dim != self.position_dim:
             raise DeviceError(
                 f"scene {scene.name!r} is {scene.dim}-D but device {device.name!r} moves its "
@@ -128,19 +135,15 @@ class Controller:
             raise DeviceError(f"torque limits must be {self.n_joints} positive numbers")
         self.velocity_cutoff_hz = velocity_cutoff_hz
         self._velocity_tau_s = 1.0 / (2.0 * math.pi * velocity_cutoff_hz)
-        self._record = record
-        self._unwrapper = CountUnwrapper(4)
+        self.record = bool(record)
         self._volts_of = device.joint_torques_to_volts
-        self._pad = (0.0,) * (4 - self.n_joints)
         extra = device.task_dim - self.position_dim  # e.g. the twin pantograph's moment
         self._force_pad = (0.0,) * extra if extra else None
         #: the task vector's coordinates beyond the position (the handle's angle), recorded
         self._turns = extra > 0
         self._zero_force = (0.0,) * self.position_dim
         self._zero_torques = (0.0,) * self.n_joints
-        self.armed = armed
-        #: the box has latched a fault (its samples say so): command zeros until cleared
-        self.box_fault = False
+        self._zero_volts = (0.0,) * self.n_joints
         self.reset()
 
     def reset(self) -> None:
@@ -149,6 +152,7 @@ class Controller:
         self._prev_t: float | None = None
         self.velocity: tuple[float, ...] = (0.0,) * self.position_dim
         self.counts: tuple[int, ...] = (0, 0, 0, 0)
+        self._unwrapper = CountUnwrapper(4)
         self.q: tuple[float, ...] = (NAN,) * self.n_joints
         self.tip: tuple[float, ...] = (NAN,) * self.position_dim
         self.force: tuple[float, ...] = self._zero_force
@@ -168,24 +172,33 @@ class Controller:
         self.pose: tuple[float, ...] = (NAN,) * self.device.task_dim
         #: the rendered moment beyond ``force`` (N*m; the handle's), 0.0 when none
         self.moment = 0.0
-        self._observer = None
+        self._observer: HandObserver | None = None
         #: the observer's hand wrench on the handle and handle velocity (NaN without one)
         self.hand: tuple[float, ...] = (NAN, NAN, NAN)
         self.handle_velocity: tuple[float, ...] = (NAN, NAN, NAN)
+        #: the sample last sensed (its box fault flag, ADC codes and period error)
+        self.sample: Sample | None = None
+        self._box_faulted = False
         if self.law is not None:
             self.law.reset()
 
+    def replace_scene(self, scene: SceneLike) -> None:
+        """Render ``scene`` from the next cycle on (one reference swap; the caller has judged
+        it)."""
+        self.scene = scene
+
     # ---- the two halves -------------------------------------------------------------------
 
-    def sense(self, counts: Sequence[int], now: float, rtt_us: float = NAN) -> bool:
-        """Raw 16-bit counts (4 channels) at ``now`` (s) -> ``counts`` (unwrapped), ``q``,
-        ``tip`` and the filtered tip ``velocity``. False (and ``last_fault`` says why) when
-        forward kinematics has no valid solution; the state keeps its last valid values."""
+    def sense(self, sample: Sample) -> bool:
+        """A sample -> ``counts`` (unwrapped), ``q``, ``tip`` and the filtered tip
+        ``velocity``. False (and ``last_fault`` says why) when forward kinematics has no valid
+        solution; the state keeps its last valid values."""
         self.cycles += 1
-        total = self._unwrapper.update(counts)
-        self.counts = tuple(total)
-        self.t = now
-        self.rtt_us = rtt_us
+        self.sample = sample
+        self._box_faulted = sample.box_faulted
+        total = self.counts = self._unwrapper.update(sample.counts)
+        now = self.t = sample.t
+        self.rtt_us = sample.rtt_us
         try:
             q = self.device.counts_to_joints(total)
             tip_full = self.device.tip(q)
@@ -213,9 +226,10 @@ class Controller:
         """Step the hand-force observer with the torques that acted since the last sample
         (started, or restarted after a pause of ``OBSERVER_RESTART_S``, at ``q``)."""
         obs = self._observer
+        make = self._make_observer
         try:
             if obs is None or dt > OBSERVER_RESTART_S:
-                self._observer = self._make_observer(q)
+                self._observer = make(q) if make is not None else None
                 self.hand = (0.0, 0.0, 0.0)
                 self.handle_velocity = (0.0, 0.0, 0.0)
             elif dt > 0.0:
@@ -228,38 +242,39 @@ class Controller:
             return False
         return True
 
-    def command_force(self, force: Sequence[float]) -> tuple[float, ...]:
-        """The four amplifier volts for a Cartesian ``force`` (N) at the tip, at the state
-        last sensed: the device's static map, the direction-keeping torque limit, volts."""
+    def command_force(self, force: Sequence[float], armed: bool = True) -> Command:
+        """The command for a Cartesian ``force`` (N) at the tip, at the state last sensed: the
+        device's static map, the direction-keeping torque limit, volts. Not ``armed``, or
+        while the box's fault is latched: zero force (the weight still held)."""
         if not self.sensed:
             return self._zero(self.last_fault or "no valid state sensed yet")
         pdim = self.position_dim
         if len(force) != pdim:
             return self._zero(f"force has {len(force)} components, the tip moves in {pdim}-D")
-        if not self.armed or self.box_fault:
+        if not armed or self._box_faulted:
             force = self._zero_force
         full_force = force if self._force_pad is None else (*force, *self._force_pad)
         return self._command_task(tuple(force), full_force)
 
-    def command_wrench(self, wrench: Sequence[float]) -> tuple[float, ...]:
-        """The four amplifier volts for the whole task ``wrench`` (the twin pantograph's
-        (Fx, Fy, Mz): N, N, N*m), at the state last sensed; as ``command_force``."""
+    def command_wrench(self, wrench: Sequence[float], armed: bool = True) -> Command:
+        """The command for the whole task ``wrench`` (the twin pantograph's (Fx, Fy, Mz): N,
+        N, N*m), at the state last sensed; as ``command_force``."""
         if not self.sensed:
             return self._zero(self.last_fault or "no valid state sensed yet")
         if len(wrench) != self.device.task_dim:
             return self._zero(
                 f"wrench has {len(wrench)} components, the device has {self.device.task_dim}"
             )
-        if not self.armed or self.box_fault:
+        if not armed or self._box_faulted:
             wrench = (0.0,) * self.device.task_dim
         return self._command_task(tuple(wrench[: self.position_dim]), tuple(wrench))
 
-    def _command_task(self, force: tuple[float, ...], full_force) -> tuple[float, ...]:
+    def _command_task(self, force: tuple[float, ...], full_force) -> Command:
         try:
             tau = self.device.joint_torques(self.q, full_force)
         except DeviceError as exc:
             return self._zero(f"force mapping: {exc}")
-        if self._gravity is not None and not self.box_fault:
+        if self._gravity is not None and not self._box_faulted:
             # the weight is held even while unarmed: the stability guard's first cycles
             # must not drop the mechanism (the HIPHAD paper, eq. (12)-(15))
             try:
@@ -270,24 +285,24 @@ class Controller:
         self.moment = full_force[self.position_dim] if self._turns else 0.0
         return self._finish(force, tau)
 
-    def command_torques(self, torques: Sequence[float]) -> tuple[float, ...]:
-        """The four amplifier volts for joint ``torques`` (N*m, or N for a prismatic joint),
-        after the same direction-keeping limit."""
+    def command_torques(self, torques: Sequence[float], armed: bool = True) -> Command:
+        """The command for joint ``torques`` (N*m, or N for a prismatic joint), after the same
+        direction-keeping limit."""
         if len(torques) != self.n_joints:
             return self._zero(f"{len(torques)} torques given, the device has {self.n_joints}")
-        if not self.armed or self.box_fault:
+        if not armed or self._box_faulted:
             torques = self._zero_torques
         self.moment = 0.0
         return self._finish(self._zero_force, tuple(torques))
 
-    def _finish(self, force: tuple[float, ...], tau) -> tuple[float, ...]:
+    def _finish(self, force: tuple[float, ...], tau) -> Command:
         tau, scale = limit_torques(tau, self.torque_limits)
         volts = self._volts_of(tau)
         if not math.isfinite(sum(volts) + sum(force)):
             return self._zero("non-finite force or torque")
         self.force, self.torques = force, tau
-        self.clamped = scale < 1.0
-        if self.clamped:
+        clamped = self.clamped = scale < 1.0
+        if clamped:
             self.clamped_cycles += 1
         self.last_fault = None
         fmag = math.hypot(*force)
@@ -297,18 +312,16 @@ class Controller:
         for i, t in enumerate(tau):
             if abs(t) > mt[i]:
                 mt[i] = abs(t)
-        if self._record is not None:
-            self._record(self._row(force, tau))
-        return (*volts, *self._pad)
+        row = self._row(force, tau) if self.record else None
+        return Command(volts, tau, force, clamped, None, row)
 
     # ---- the framework-owned loop ---------------------------------------------------------
 
-    def cycle(
-        self, counts: Sequence[int], now: float, rtt_us: float = NAN
-    ) -> tuple[float, ...] | None:
-        """One haptic cycle: raw counts at ``now`` -> the four amplifier volts to send (None
-        when there is no scene: the user's loop sends its own command)."""
-        if not self.sense(counts, now, rtt_us):
+    def cycle(self, sample: Sample, armed: bool = True) -> Command | None:
+        """One haptic cycle: a sample -> the command to send (None when there is no scene:
+        the user's loop builds its own command). ``armed`` False (the stability guard has not
+        accepted the scene yet) renders zero force."""
+        if not self.sense(sample):
             if self.scene is None:
                 return None
             return self._zero(self.last_fault)
@@ -323,31 +336,24 @@ class Controller:
                 )
             except HapticError as exc:  # a non-finite state, the slave refusing it
                 return self._zero(f"control law {law.name}: {exc}")
-            return self.command_wrench(wrench)
-        return self.command_force(scene.force(self.tip, self.velocity, self.dt))
+            return self.command_wrench(wrench, armed)
+        return self.command_force(scene.force(self.tip, self.velocity, self.dt), armed)
 
-    def _zero(self, why: str | None) -> tuple[float, ...]:
+    def _zero(self, why: str | None) -> Command:
         self.last_fault = why
         self.faulted_cycles += 1
-        self.force = self._zero_force
-        self.torques = self._zero_torques
+        force = self.force = self._zero_force
+        tau = self.torques = self._zero_torques
         self.moment = 0.0
         self.clamped = False
-        if self._record is not None:
-            self._record(self._row(self.force, self.torques))
-        return ZERO_VOLTS
-
-    #: the period error (us, signed) of the command this cycle's sample answers, set by the
-    #: lock-step core of a fixed-rate run before each cycle; NaN when free-running
-    period_error_us = NAN
-    #: the MAX1203 codes of this cycle's sample (``adc0``, ...), set by the lock-step core
-    #: before each cycle when the sample carries them; () otherwise
-    adc_codes: tuple[int, ...] = ()
+        row = self._row(force, tau) if self.record else None
+        return Command(self._zero_volts, tau, force, False, why, row)
 
     def measured_currents(self) -> tuple[float, ...]:
-        """The four amplifier currents (A) the box's current monitors measured at this
-        cycle's sample (``protocol.adc``); NaN where the sample carries no ADC code."""
-        return monitor_currents(self.adc_codes)
+        """The four amplifier currents (A) the box's current monitors measured at the sample
+        last sensed (``protocol.adc``); NaN where the sample carries no ADC code."""
+        sample = self.sample
+        return monitor_currents(sample.adc_codes if sample is not None else ())
 
     def measured_torques(self) -> tuple[float, ...]:
         """The joint torques (N*m, or N) of ``measured_currents`` (the SPBS paper, Fig. 19)."""
@@ -359,12 +365,14 @@ class Controller:
         tip3 = (*self.tip, 0.0, 0.0, 0.0)[:3]
         f3 = (*force, 0.0, 0.0, 0.0)[:3]
         t4 = (*tau, nan, nan, nan, nan)[:4]
-        if self.adc_codes:
-            i4 = monitor_currents(self.adc_codes)
+        sample = self.sample
+        adc = sample.adc_codes if sample is not None else ()
+        period = sample.period_error_us if sample is not None else nan
+        if adc:
+            i4 = monitor_currents(adc)
             m4 = (*self.device.currents_to_joint_torques(i4[: self.n_joints]), nan, nan, nan)[:4]
         else:
-            i4 = m4 = (nan, nan, nan, nan)
-        t, rtt, period = self.t, self.rtt_us, self.period_error_us
+            i4 = m4 = _NAN4
         if self._turns:
             turn = (self.pose[self.position_dim], self.moment)
         else:
@@ -372,13 +380,13 @@ class Controller:
         law = self.law
         slave = law.columns if law is not None else _NO_SLAVE
         return (
-            t,
+            self.t,
             *self.counts,
             *q4,
             *tip3,
             *f3,
             *t4,
-            rtt,
+            self.rtt_us,
             period,
             *i4,
             *m4,

@@ -1,6 +1,10 @@
 """The host's lock-step link as a pure state machine (sans-I/O, after aioquic): bytes and the
-time go in, the next command's bytes come out. The asyncio UDP and TCP adapters
-(``host.transport``) and the busy-poll driver (``host.busypoll``) all run this same core.
+time go in, the next command's bytes come out, and whatever the session must act on comes out
+as events (``next_event()``: ``host.cycle``). It chains the cycle's three stages (docs/design.md,
+"One cycle"): bytes -> ``Sample`` -> ``Controller.cycle`` -> ``Command`` -> bytes, with the
+stability guard (``host.guard``) between the samples and the controller. The asyncio UDP and
+TCP adapters (``host.transport``) and the busy-poll driver (``host.busypoll``) all run this
+same core.
 
 Rules (docs/design.md, "Safety", host side):
 
@@ -32,16 +36,17 @@ Rules (docs/design.md, "Safety", host side):
   ``max_consecutive_losses`` times ``resend_timeout_s`` after its last reply: 0.17-0.2 s with
   the defaults (40 and 5 ms), about as with the fixed 5 ms timeout before;
 - a sample whose status says FAULT (the box latched one) is answered with all-zero commands
-  until a sample says the fault is cleared (``HapticDevice.run`` clears it over the
-  management channel once the box has had a zero command): leaving a fault never makes a
-  torque step;
+  until a sample says the fault is cleared; the first such sample raises ``FaultLatched``
+  after its zero command is built (the session then clears the fault over the management
+  channel: the box has had a zero command), the first sample without it ``FaultCleared``:
+  leaving a fault never makes a torque step;
 - stopping sends all-zero commands flagged STOPPING.
 
 Fixed rate (``new_run(..., pacer=Pacer(rate_hz))``, ``host.pacing``): a reply is computed
 into the next command at once, but that command is held until its deadline: ``on_sample``
 returns None, ``send_at`` says when it is due and the driver calls ``send_due(now)`` at that
 time (sleeping until ``wake_at``, then spinning). Each command's period error goes to the
-statistics and to the controller's recorded row; overruns are the pacer's.
+statistics and, in the next ``Sample``, to the recorded row; overruns are the pacer's.
 
 When the controller's ``cycle`` returns None (a loop the user owns, ``HapticDevice.step``),
 the core sends nothing after a sample; the next command goes out through ``command``.
@@ -49,9 +54,20 @@ the core sends nothing after a sample; the next command goes out through ``comma
 
 from __future__ import annotations
 
+from collections import deque
 from collections.abc import Callable
 
 from host.controller import ZERO_VOLTS, Controller
+from host.cycle import (
+    NAN,
+    Command,
+    Event,
+    FaultCleared,
+    FaultLatched,
+    LinkLost,
+    Sample,
+)
+from host.guard import StabilityGuard
 from host.pacing import Pacer
 from host.rto import RTO_MAX_S, RTO_MIN_S, ResendTimeout
 from host.stats import LinkStats
@@ -143,10 +159,22 @@ class LockStepCore:
         self._copies_seq = -1
         self._t0: float | None = None
         self.got_first_sample = False
+        self._pad = (0.0,) * (4 - controller.n_joints)
+        #: the period error (us) of the command in flight, for the sample that answers it
+        self._period_error_us = NAN
+        #: the stability guard of the run (None: render from the first cycle)
+        self.guard: StabilityGuard | None = None
+        #: the guard has accepted the scene (always, without a guard)
+        self.armed = True
+        self._record: Callable[[tuple], object] | None = None
+        self._events: deque[Event] = deque()
+        self._notify: Callable[[], object] | None = None
 
     # ---- building commands --------------------------------------------------------------
 
     def _command(self, volts, now: float, flags: int = 0) -> bytes:
+        """The wire command for four channels of ``volts`` (the layout's extra fields
+        filled in)."""
         n = self._n_tx
         if n == 4:
             return self._pack(*volts)
@@ -157,6 +185,21 @@ class LockStepCore:
         if n == 6:
             return self._pack(*volts, echo, stamp)
         return self._pack(*volts, echo, stamp, flags)
+
+    # ---- events -------------------------------------------------------------------------
+
+    def _emit(self, event: Event) -> None:
+        self._events.append(event)
+        notify = self._notify
+        if notify is not None:
+            notify()
+
+    def next_event(self) -> Event | None:
+        """The oldest event not yet taken, or None (safe from another thread)."""
+        try:
+            return self._events.popleft()
+        except IndexError:
+            return None
 
     def _send(self, data: bytes, now: float) -> bytes:
         self._outstanding = True
@@ -212,12 +255,14 @@ class LockStepCore:
                 self._extra_copies -= 1
                 stats.lost -= 1
             return None
+        status = None
         faulted = False
         if self._has_status:
             status = values[6]
             self.last_status = status
             if status & SampleStatus.FAULT:
                 self.box_fault_seen = faulted = True
+        was_faulted = self.box_faulted
         self.box_faulted = faulted
         self._outstanding = False
         self._consecutive_losses = 0
@@ -230,23 +275,47 @@ class LockStepCore:
         elif self.rto is not None:
             self.rto.on_reply(rtt)  # Karn's rule: only a command sent once gives a sample
         stats.on_cycle(now, rtt)
-        controller = self.controller
-        if faulted or controller.box_fault:
-            # the no-step rule, host side: zeros until the box's fault is cleared
-            controller.box_fault = faulted
-            self.fault_zero_commands += faulted
-        if self._has_adc:
-            controller.adc_codes = values[7:]
-        volts = controller.cycle(values[0:4], now, rtt * 1e6)
-        if volts is None:  # the user's loop decides the next command
+        sample = Sample(
+            values[0:4],
+            now,
+            rtt * 1e6,
+            status,
+            faulted,
+            values[7:] if self._has_adc else (),
+            values[4] if self._has_seq else None,
+            self._period_error_us,
+        )
+        cmd = self.controller.cycle(sample, self.armed)
+        if faulted:  # the no-step rule, host side: zeros until the box's fault is cleared
+            self.fault_zero_commands += 1
+        if cmd is None:  # the user's loop decides the next command
+            if faulted != was_faulted:
+                self._fault_event(faulted, now, status)
             return None
-        self._last_volts = volts
+        if cmd.row is not None and self._record is not None:
+            self._record(cmd.row)
+        guard = self.guard
+        if guard is not None and guard.verdict is None:
+            judged = guard.on_cycle(now)
+            if judged is not None:
+                rate, verdict = judged
+                self.armed = verdict.refusal is None
+                self._emit(rate)
+                self._emit(verdict)
+        volts = self._last_volts = (*cmd.volts, *self._pad)
         pacer = self.pacer
         if pacer is None:
-            return self._send(self._command(volts, now), now)
-        self._pending = self._command(volts, now)
-        self.send_at = pacer.on_reply(now)
-        return None
+            out = self._send(self._command(volts, now), now)
+        else:
+            self._pending = self._command(volts, now)
+            self.send_at = pacer.on_reply(now)
+            out = None
+        if faulted != was_faulted:
+            self._fault_event(faulted, now, status)
+        return out
+
+    def _fault_event(self, faulted: bool, now: float, status: int | None) -> None:
+        self._emit(FaultLatched(now, status or 0) if faulted else FaultCleared(now))
 
     def send_due(self, now: float) -> bytes | None:
         """The held command of a fixed-rate run, once ``now`` has reached ``send_at`` (None
@@ -258,7 +327,7 @@ class LockStepCore:
         self.send_at = INF
         error = self.pacer.on_send(now)
         self.stats.on_period_error(error)
-        self.controller.period_error_us = error * 1e6
+        self._period_error_us = error * 1e6
         return self._send(data, now)
 
     @property
@@ -280,19 +349,37 @@ class LockStepCore:
         """Cycles of a fixed-rate run whose reply came after the next deadline."""
         return 0 if self.pacer is None else self.pacer.overruns
 
-    def command(self, volts, now: float) -> bytes:
-        """The command carrying ``volts``, to send now (a loop the user owns); its reply is
-        awaited like any other, resends and link-loss rules included."""
-        self._last_volts = volts
+    def command(self, command: Command, now: float) -> bytes:
+        """The bytes of ``command`` (built by the controller's ``command_*``), to send now (a
+        loop the user owns); its reply is awaited like any other, resends and link-loss rules
+        included."""
+        volts = self._last_volts = (*command.volts, *self._pad)
         return self._send(self._command(volts, now), now)
 
-    def new_run(self, controller: Controller, *, pacer: Pacer | None = None) -> None:
+    def new_run(
+        self,
+        controller: Controller,
+        *,
+        pacer: Pacer | None = None,
+        guard: StabilityGuard | None = None,
+        record: Callable[[tuple], object] | None = None,
+        on_event: Callable[[], object] | None = None,
+    ) -> None:
         """Start counting a new run with ``controller`` on the same link (``pacer``: at a
-        fixed rate): fresh statistics, while the sequence state and the round-trip estimate
-        carry on (the box tells a new command from a resend by the sample sequence number it
-        echoes)."""
+        fixed rate; ``guard``: judge the scene before rendering it; ``record``: takes each
+        command's row; ``on_event``: called, in the thread that feeds the core, whenever an
+        event is queued): fresh statistics, while the sequence state and the round-trip
+        estimate carry on (the box tells a new command from a resend by the sample sequence
+        number it echoes)."""
         self.controller = controller
+        self._pad = (0.0,) * (4 - controller.n_joints)
         self.pacer = pacer
+        self.guard = guard
+        self.armed = guard is None
+        self._record = record
+        self._notify = on_event
+        self._events.clear()
+        self._period_error_us = NAN
         self.rto = self._rto if self._tells_resends or pacer is not None else None
         self.stats = LinkStats()
         self.malformed = 0
@@ -332,10 +419,12 @@ class LockStepCore:
         if self._consecutive_losses >= self.max_consecutive_losses:
             waited = now - self._streak_from_s
             what = "consecutive commands" if self.resend else "timeouts in a row"
-            raise LinkLostError(
+            message = (
                 f"link lost: no reply from {self.peer} to {self._consecutive_losses} "
                 f"{what} ({waited * 1e3:.0f} ms)"
             )
+            self._emit(LinkLost(now, message))
+            raise LinkLostError(message)
         if not self.resend:  # a stream transport retransmits by itself: just keep waiting
             self._sent_at = now
             self._deadline = now + self.resend_timeout_s

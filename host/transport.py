@@ -32,9 +32,10 @@ import time
 from asyncio import TimerHandle
 
 from host.link import LockStepCore
-from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
+from protocol.errors import HapticError, HapticTimeoutError, LinkLostError
 from protocol.framing import FrameReassembler
 from runtime.ktimer import KernelTimer
+from runtime.options import check_transport
 
 clock = time.perf_counter
 #: the event loop's timer grain: no loop timer is armed for less than this (s)
@@ -90,6 +91,9 @@ class _TcpProtocol(asyncio.Protocol):
 
 class DataLink:
     """A connected data socket to the box (UDP or TCP)."""
+
+    #: it sleeps in the event loop between packets (real-time priority is allowed)
+    spins = False
 
     def __init__(self, kind: str, host: str, port: int) -> None:
         self.kind = kind
@@ -360,8 +364,6 @@ class DataLink:
 
 
 async def open_data_link(kind: str, host: str, port: int, timeout_s: float = 1.0) -> DataLink:
-    if kind not in ("udp", "tcp"):
-        raise ConfigurationError(f"transport must be udp or tcp, got {kind!r}")
-    link = DataLink(kind, host, port)
+    link = DataLink(check_transport(kind), host, port)
     await link.connect(timeout_s)
     return link

@@ -7,6 +7,8 @@ the wrapped values with ``unwrap_int16``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 INT16_MIN = -0x8000
 INT16_MAX = 0x7FFF
 INT16_SPAN = 0x10000
@@ -22,3 +24,14 @@ def unwrap_int16(previous_raw: int, raw: int, previous_total: int) -> int:
     added to ``previous_total``. Correct while the axis moves less than half a register span
     (32768 counts) between two readings."""
     return previous_total + wrap_int16(raw - previous_raw)
+
+
+def unwrap_int16_all(
+    previous_raw: Sequence[int], raw: Sequence[int], previous_totals: Sequence[int]
+) -> list[int]:
+    """``unwrap_int16`` of every channel at once (the per-cycle form: one comprehension, no
+    call per channel)."""
+    return [
+        t + ((r - p + 0x8000) & 0xFFFF) - 0x8000
+        for p, r, t in zip(previous_raw, raw, previous_totals, strict=True)
+    ]

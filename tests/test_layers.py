@@ -1,8 +1,9 @@
 """The import contract: layers point one way, and no two modules import each other.
 
-``protocol`` <- ``devices`` <- ``host`` and ``das_emulator`` (neither imports the other) <- the
-command lines and ``bench``; ``runtime`` (event-loop runner, GC guard, packet-size options)
-sits beside ``protocol`` for both sides. ``protocol`` is sans-I/O: no asyncio, no argparse.
+``protocol`` <- ``runtime`` <- ``devices`` <- ``host`` and ``das_emulator`` (neither imports
+the other) <- the command lines and ``bench``; ``runtime`` (event-loop runner, GC guard,
+packet-size options, the one plug-in registry that the device families use too) sits on
+``protocol`` for every side. ``protocol`` is sans-I/O: no asyncio, no argparse.
 Every import counts: a lazy one inside a function, and one under ``if TYPE_CHECKING:`` (a
 type-only cycle is still two modules that cannot be understood apart).
 """
@@ -21,7 +22,7 @@ PACKAGES = ("protocol", "runtime", "devices", "host", "das_emulator", "bench")
 ALLOWED: dict[str, set[str]] = {
     "protocol": set(),
     "runtime": {"protocol"},
-    "devices": {"protocol"},
+    "devices": {"protocol", "runtime"},
     "host": {"protocol", "runtime", "devices"},
     "das_emulator": {"protocol", "runtime", "devices"},
     "bench": {"protocol", "runtime", "devices", "host", "das_emulator"},

@@ -99,12 +99,12 @@ def test_the_sample_size_that_carries_the_monitors():
 
 def _rows_for(rx_bytes: int, adc: tuple[int, ...]) -> list[tuple]:
     rows: list[tuple] = []
-    ctl = Controller(SPBS, None, record=rows.append)
+    ctl = Controller(SPBS, None, record=True)
     core = LockStepCore(ctl, SAMPLE_LAYOUTS[rx_bytes], CONTROL_LAYOUTS[16])
     core.start(0.0)
     sample = EncoderSample((0, 0, 0, 0), seq=1, box_time_us=0, status=0, adc=adc)
     core.on_sample(SAMPLE_LAYOUTS[rx_bytes].encode(sample), 0.001)
-    ctl.command_torques((0.1, -0.2, 0.0, 0.0))
+    rows.append(ctl.command_torques((0.1, -0.2, 0.0, 0.0)).row)
     return rows
 
 

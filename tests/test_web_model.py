@@ -1,6 +1,6 @@
 """The live view's pure parts: snapshot encoding, the devices' link points, scenes as the
 editor holds them (TOML out and in, with the checks of a scene file), contact depths,
-"Validate", effect maps, and applying a scene to a run (``_Run.replace_scene``)."""
+"Validate", effect maps, and applying a scene to a run (``host.run.Run.replace_scene``)."""
 
 from __future__ import annotations
 
@@ -12,9 +12,10 @@ from types import SimpleNamespace
 import pytest
 
 from devices import load_device
-from host.device import _Run, _web_bind
+from host.options import web_bind as _web_bind
 from host.rendering.errors import SceneError
 from host.rendering.scene import Scene, available_scenes, load_scene
+from host.run import Run
 from host.telemetry import LoopSnapshot, Percentiles
 from host.web import DEFAULT_WEB_PORT
 from host.web import model as wm
@@ -24,7 +25,7 @@ DEVICES = ("spbs", "hiphad", "pantograph", "twin_pantograph", "planar3")
 
 
 def dim_of(model) -> int:
-    return getattr(model, "position_dim", None) or model.task_dim
+    return model.scene_dim
 
 
 def test_a_snapshot_encodes_as_strict_json_with_nan_as_null():
@@ -69,6 +70,25 @@ def test_every_device_draws_links_that_end_at_its_own_kinematics(name):
     info = wm.device_info(model, name=name, dim=dim, joint_units=[])
     lo, hi = info["bounds_min_m"], info["bounds_max_m"]
     assert all(a <= c <= b for a, c, b in zip(lo, tip, hi, strict=True))
+
+
+def test_a_device_that_cannot_draw_its_links_is_drawn_by_its_reach_alone():
+    model = load_device("null")
+    assert model.capabilities.drawing is None
+    assert wm.link_points(model, model.home()) == []
+    info = wm.device_info(model, name="null", dim=model.scene_dim, joint_units=[])
+    assert not info["has_links"] and info["family"] == "null"
+    snap = LoopSnapshot(tip=(0.0,) * model.scene_dim, q=model.home())
+    assert wm.encode_snapshot(snap, model)["links"] == []
+
+
+def test_a_function_scene_is_an_empty_doc_with_its_name():
+    def push(x, v, dt):
+        return (0.0, 0.0, 0.0)
+
+    from host.rendering.scene import as_scene
+
+    assert wm.scene_doc(as_scene(push, 3)) == {"name": "push", "dim": 3, "effects": []}
 
 
 def test_twin_pantograph_links_are_both_five_bars_and_the_bar():
@@ -164,12 +184,15 @@ def test_a_pixel_grid_is_sent_as_its_effect_map():
     assert wm.effect_maps(load_scene("wall", 3)) == []
 
 
-def _run_with_guard(rate_hz: float | None, stability: str = "refuse") -> _Run:
-    # what _Run reads of a device: its model and the options of its controller
+def _run_with_guard(rate_hz: float | None, stability: str = "refuse") -> Run:
+    # what a Run reads of its session here: the model and the options of its controller
     dev = SimpleNamespace(model=load_device("spbs"), torque_limits=None, gravity_compensation=None)
-    run = _Run(dev, None, load_scene("wall", 3), None, stability)
-    if rate_hz is not None:
-        run.judged = (rate_hz, f"the measured rate of {rate_hz:g} Hz")
+    run = Run(dev, load_scene("wall", 3), duration_s=None, recorder=None, stability=stability,
+              rate_hz=None, law=None, realtime_priority=None)  # fmt: skip
+    if rate_hz is not None:  # the guard's warm-up at this rate: it judges the running scene
+        for k in range(run.guard.warmup):
+            run.guard.on_cycle(k / rate_hz)
+        assert run.guard.judged == pytest.approx((rate_hz, f"the measured rate of {rate_hz:g} Hz"))
     return run
 
 

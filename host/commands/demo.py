@@ -13,7 +13,7 @@ from host.cli import CliError
 from host.commands.common import add_secret_argument, secret_from_args
 from host.commands.run import (
     add_run_arguments,
-    check_realtime_request,
+    check_run_request,
     connect_from_args,
     report,
     run_device,
@@ -62,7 +62,8 @@ def run(args: argparse.Namespace) -> int:
         args.profile,
         "--quiet",
     ]
-    check_realtime_request(args)  # before the box starts
+    args.mgmt_port, args.timeout = None, 2.0
+    check_run_request(args)  # a bad request is refused before the box starts
     if args.realtime is not None:  # the box is the other half of the loop: it runs so too
         emulator_args += ["--realtime", str(args.realtime)]
     if secret_from_args(args) is not None:  # a bad file is refused here, before the box starts
@@ -73,7 +74,6 @@ def run(args: argparse.Namespace) -> int:
         raise CliError(str(exc)) from None
     try:
         args.mgmt_port = emulator.mgmt_port
-        args.timeout = 2.0
         dev = connect_from_args(args, das=emulator.das)
         dashboard = not (args.json or args.no_dashboard) and sys.stdout.isatty()
         if not args.json:

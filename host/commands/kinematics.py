@@ -85,7 +85,7 @@ def joint_configuration(device: DeviceModel, values: Sequence[float], deg: bool)
     """The SI joint tuple from the user's values: degrees converted on revolute joints only,
     optional trailing joints filled from ``home()``. Non-finite values are refused."""
     n = device.n_joints
-    optional = int(getattr(device, "n_optional_joints", 0))
+    optional = device.n_optional_joints
     if not n - optional <= len(values) <= n:
         kinds = ", ".join(f"{joint_name(i)} {_joint_kind(device, i)}" for i in range(n))
         wanted = f"{n}" if optional == 0 else f"{n - optional} to {n}"
@@ -142,7 +142,8 @@ def kinematics_report(
             f"{device.name}: --force takes {device.task_dim} components (its task space), "
             f"got {len(force)}"
         )
-    lever = getattr(device, "torques_for_force_at", None)
+    lever_arm = device.capabilities.lever
+    lever = lever_arm.torques_for_force_at if lever_arm is not None else None
     if at is not None and lever is None:
         raise CliError(
             f"{device.name} has no lever arm: --at is not supported, the force acts at the tip"

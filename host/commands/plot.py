@@ -98,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
     if columns["t"].size == 0:
         raise CliError(f"{args.file}: the recording has no rows")
     title = args.title or default_title(args.file, metadata)
-    figure = getattr(args, "figure", "auto")
+    figure = args.figure
     if figure == "auto":
         figure = "wall" if has_measured_torque(columns) else "motion"
     summary: list[str] = []
@@ -108,7 +108,7 @@ def run(args: argparse.Namespace) -> int:
                 f"{args.file}: no measured torque (tau_meas*) to plot: record with samples "
                 "that carry the current monitors (host run --rx-bytes 24)"
             )
-        wall_z = getattr(args, "wall_z", None)
+        wall_z = args.wall_z
         fig = plot_wall(columns, metadata, title=title, wall_z=wall_z)
         summary = measured_summary(columns, metadata)
     else:
@@ -226,6 +226,7 @@ def _device_of(metadata: dict[str, str]):
 def wall_planes(metadata: dict[str, str]) -> list[tuple[int, float]]:
     """(axis, coordinate in m) of each axis-aligned plane of the recorded scene, if it is a
     shipped one (the SPBS paper's wall: (2, 0.020))."""
+    from host.rendering.contacts import PlaneWall
     from host.rendering.scene import available_scenes, load_scene
 
     name = metadata.get("scene")
@@ -236,12 +237,10 @@ def wall_planes(metadata: dict[str, str]) -> list[tuple[int, float]]:
     except Exception:  # not loadable here: no line
         return []
     out = []
-    for effect in getattr(scene, "effects", ()):
-        params = getattr(effect, "params", None)
-        normal = getattr(params, "normal", None)
-        point = getattr(params, "point_m", None)
-        if getattr(effect, "type_name", "") != "plane" or normal is None or point is None:
+    for effect in scene.effects:
+        if not isinstance(effect, PlaneWall):
             continue
+        normal, point = effect.params.normal, effect.params.point_m
         axes = [i for i, n in enumerate(normal) if n != 0.0]
         if len(axes) == 1:
             out.append((axes[0], float(point[axes[0]])))

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -15,23 +14,18 @@ import host
 from devices import DEFAULT_DEVICE, available_devices
 from devices.base import DeviceError
 from host.cli import CliError
-from host.commands.common import (
-    add_das_arguments,
-    mgmt_port,
-    parse_das,
-    secret_from_args,
-    timeout_s,
-)
-from host.control.teleop import CONTROLLERS, DEFAULT_CONTROLLER, check_law
-from host.device import HapticDevice
-from host.drivers import available_drivers, driver_factory
-from host.pacing import check_rate
+from host.commands.common import add_das_arguments, secret_from_args
+from host.control.teleop import CONTROLLERS, DEFAULT_CONTROLLER
+from host.drivers import available_drivers
+from host.options import OptionError
+from host.rendering.errors import SceneError
 from host.results import RunResult
+from host.run import Run
+from host.session import HapticDevice
 from host.web import DEFAULT_WEB_PORT, WEB_HOST
+from protocol.errors import ConfigurationError
 from runtime.aio import run as run_async
 from runtime.options import add_packet_size_arguments, add_realtime_argument
-from runtime.realtime import check_realtime_allowed, spinning_refusal
-from runtime.recording import check_recording_path
 
 HELP = "run the haptic loop against a box (real or emulated)"
 
@@ -174,82 +168,109 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
     )
 
 
-def check_realtime_request(args: argparse.Namespace) -> None:
-    """``--realtime``: not with the spinning driver, and only where the system allows it."""
-    realtime = getattr(args, "realtime", None)
-    if realtime is None:
-        return
-    driver = getattr(args, "driver", "asyncio")
-    if getattr(driver_factory(driver), "spins", False):  # the rule HapticDevice.run applies
-        raise spinning_refusal("--realtime", f"--driver {driver}")
-    check_realtime_allowed(realtime, "--realtime")
+#: the command line's flag of each argument of ``host.connect`` and ``HapticDevice.run``: an
+#: ``OptionError`` (or a ``ConfigurationError`` starting with the argument's name) is worded
+#: with the flag instead
+FLAGS = {
+    "das": "--das",
+    "mgmt_port": "--mgmt-port",
+    "transport": "--transport",
+    "device": "--device",
+    "driver": "--driver",
+    "rx_bytes": "--rx-bytes",
+    "tx_bytes": "--tx-bytes",
+    "torque_limit_nm": "--torque-limit",
+    "connect_timeout_s": "--timeout",
+    "secret": "--secret-file",
+    "web": "--web",
+    "gravity_compensation": "--gravity-compensation",
+    "duration_s": "--duration",
+    "rate_hz": "--rate",
+    "realtime_priority": "--realtime",
+    "stability": "--stability",
+    "controller": "--controller",
+}
+
+
+def as_flags(exc: ConfigurationError) -> CliError:
+    """The API's error about an argument, worded with the argument's flag."""
+    text = str(exc)
+    field = exc.field if isinstance(exc, OptionError) else text.split(" ", 1)[0]
+    flag = FLAGS.get(field)
+    if flag is not None and text.startswith(field):
+        text = flag + text[len(field) :]
+    return CliError(text)
 
 
 def connect_from_args(args: argparse.Namespace, das: str | None = None) -> HapticDevice:
-    """The ``HapticDevice`` the arguments describe (not opened yet)."""
-    parse_das(args.das if das is None else das)  # the --das wording for a bad address
-    if args.duration is not None and not (math.isfinite(args.duration) and args.duration > 0):
-        raise CliError("--duration must be a positive number of seconds")
-    check_rate(args.rate, "--rate")  # refused before any connection
-    check_realtime_request(args)  # so is a real-time priority the system would refuse
-    if args.torque_limit is not None and not (
-        math.isfinite(args.torque_limit) and args.torque_limit > 0
-    ):
-        raise CliError("--torque-limit must be a positive number of N*m")
-    web = None
-    if getattr(args, "web", None) is not None:
-        if not 0 <= args.web < 65536:
-            raise CliError(f"--web port {args.web} is not between 0 and 65535")
-        web = f"{args.web_host}:{args.web}"
-    return host.connect(
-        args.das if das is None else das,
-        device=args.device,
-        transport=args.transport,
-        driver=args.driver,
-        rx_bytes=args.rx_bytes,
-        tx_bytes=args.tx_bytes,
-        raw=args.raw,
-        mgmt_port=mgmt_port(args),
-        torque_limit_nm=args.torque_limit,
-        connect_timeout_s=timeout_s(args),
-        secret=secret_from_args(args),
-        web=web,
-        gravity_compensation=getattr(args, "gravity_compensation", None),
-    )
+    """The ``HapticDevice`` the arguments describe (not opened yet): ``host.connect``."""
+    web = None if args.web is None else f"{args.web_host}:{args.web}"
+    try:
+        return host.connect(
+            args.das if das is None else das,
+            device=args.device,
+            transport=args.transport,
+            driver=args.driver,
+            rx_bytes=args.rx_bytes,
+            tx_bytes=args.tx_bytes,
+            raw=args.raw,
+            mgmt_port=args.mgmt_port,
+            torque_limit_nm=args.torque_limit,
+            connect_timeout_s=args.timeout,
+            secret=secret_from_args(args),
+            web=web,
+            gravity_compensation=args.gravity_compensation,
+        )
+    except DeviceError:
+        raise  # a device file's own message (exit 2)
+    except ConfigurationError as exc:
+        raise as_flags(exc) from None
 
 
-async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: bool) -> RunResult:
-    """Open ``dev``, run the loop the arguments ask for, close it (zeros, release)."""
-    dim = getattr(dev.model, "position_dim", None) or dev.model.task_dim
-    scene = host.as_scene(args.scene, dim)  # a bad scene is refused before any connection
-    controller = getattr(args, "controller", DEFAULT_CONTROLLER)
-    teleop = getattr(args, "teleop", None)
-    try:  # and so is a controller the device cannot have, or a bad teleoperation file
-        teleop = check_law(controller, dev.model, teleop)
-    except DeviceError as exc:
-        raise CliError(str(exc)) from None
-    if args.record is not None:  # and so is a recording that would overwrite a file
-        check_recording_path(args.record, overwrite=args.force)
-    async with dev:
-        if dev.web_url is not None:  # stderr: stdout may be --json
-            print(f"live view at {dev.web_url}", file=sys.stderr, flush=True)
-        run = dev.run(
-            scene,
+def prepare_from_args(dev: HapticDevice, args: argparse.Namespace) -> Run:
+    """The run the arguments ask for, checked before anything is sent
+    (``HapticDevice.prepare_run``)."""
+    teleop = args.teleop
+    if teleop is not None and args.controller == DEFAULT_CONTROLLER:
+        laws = " or ".join(c for c in CONTROLLERS if c != DEFAULT_CONTROLLER)
+        raise CliError(f"--teleop needs a teleoperation controller (--controller {laws})")
+    try:
+        return dev.prepare_run(
+            args.scene,
             duration_s=args.duration,
             record=args.record,
             overwrite=args.force,
             stability=args.stability,
             rate_hz=args.rate,
-            controller=controller,
+            controller=args.controller,
             teleop=teleop,
-            realtime_priority=getattr(args, "realtime", None),
+            realtime_priority=args.realtime,
         )
+    except (DeviceError, SceneError):
+        raise
+    except ConfigurationError as exc:
+        raise as_flags(exc) from None
+
+
+def check_run_request(args: argparse.Namespace, das: str = "127.0.0.1:1") -> None:
+    """Refuse a bad request before anything starts (the demo, before its box): the device,
+    the driver's policy and the run's arguments, on a device never opened."""
+    prepare_from_args(connect_from_args(args, das=das), args)
+
+
+async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: bool) -> RunResult:
+    """Open ``dev``, run the loop the arguments ask for, close it (zeros, release)."""
+    run = prepare_from_args(dev, args)  # a bad request is refused before any connection
+    async with dev:
+        if dev.web_url is not None:  # stderr: stdout may be --json
+            print(f"live view at {dev.web_url}", file=sys.stderr, flush=True)
+        going = dev.run_prepared(run)
         if not dashboard:
-            return await run
+            return await going
         from host.dashboard import Dashboard
 
         with Dashboard(dev.snapshot):
-            return await run
+            return await going
 
 
 def report(dev: HapticDevice, result: RunResult, *, as_json: bool) -> int:

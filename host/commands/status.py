@@ -55,9 +55,9 @@ def status_json(status, hello=None) -> dict:
         "mode": status.mode,
         "rx_bytes": status.rx_bytes,
         "tx_bytes": status.tx_bytes,
-        "management": dict(getattr(status, "management", {}) or {}),
-        "plant": dict(getattr(status, "plant", {}) or {}),
-        "secret_required": None if hello is None else getattr(hello, "nonce", None) is not None,
+        "management": dict(status.management or {}),
+        "plant": dict(status.plant or {}),
+        "secret_required": None if hello is None else hello.nonce is not None,
     }
 
 

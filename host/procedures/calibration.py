@@ -42,7 +42,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
@@ -55,10 +54,12 @@ from devices.base import DeviceModel, NoValidSolutionError
 from devices.pantograph import (
     EdgeMeasurements,
     FiveBarLinks,
+    Pantograph,
     WorkspaceRectangle,
     calibrate_offsets,
 )
 from protocol.errors import ConfigurationError, HapticError
+from runtime.aio import stop_on_signals
 
 #: the edges in the paper's order, and the corner every lap starts and ends in
 EDGES = ("bottom", "right", "top", "left")
@@ -82,11 +83,7 @@ class CalibrationFailedError(HapticError):
 def check_calibratable(model: DeviceModel) -> None:
     """ConfigurationError unless ``model`` is a five-bar with a mechanically limited
     rectangle (the pantograph family)."""
-    if not (
-        isinstance(getattr(model, "links", None), FiveBarLinks)
-        and isinstance(getattr(model, "workspace", None), WorkspaceRectangle)
-        and model.n_joints == 2
-    ):
+    if not isinstance(model, Pantograph):
         raise ConfigurationError(
             f"device {model.name!r} has no edge calibration (it is for a five-bar with a "
             "mechanically limited rectangular workspace, the pantograph: the Pantograph "
@@ -684,68 +681,61 @@ async def calibrate_edges(
     zeros = (0.0,) * model.n_joints
     stop = asyncio.Event()
     loop = asyncio.get_running_loop()
-    signals: list[int] = []
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, stop.set)
-                signals.append(sig)
     period = 1.0 / rate_hz
     started = time.perf_counter()
-    try:
-        state = await dev.step(torques=zeros)
-        t_first = state.t
-        deadline = time.perf_counter()
-        while not collector.done:
-            if stop.is_set():
-                raise CalibrationInterrupted(
-                    f"calibration interrupted after {collector.progress().points} points: "
-                    "zero torques sent, nothing fitted"
-                )
-            if state.t - t_first > max_time_s:
-                break
-            collector.update(state.t, model.counts_to_joints(state.counts))
-            if on_progress is not None:
-                on_progress(collector.progress())
-            deadline += period
-            wait = deadline - time.perf_counter()
-            if wait > 0:
-                await asyncio.sleep(wait)
-            else:
-                deadline = time.perf_counter()
-            state = await dev.step(torques=zeros)
-        if collector.rough_offsets_rad is None:
-            raise CalibrationFailedError(
-                f"no rest in the bottom-left corner within {max_time_s:g} s: nothing to fit"
-            )
-        fitting = loop.run_in_executor(
-            None,
-            lambda: fit_edges(
-                model.links,
-                model.workspace,
-                collector.groups(),
-                collector.rough_offsets_rad,
-                min_group_points=collector.settings.min_points,
-            ),
-        )
-        # keep the box fed (zero torques) while the fit runs: the fit's thread must hand the
-        # interpreter back often enough for a step well within the box's 20 ms watchdog
-        switch = sys.getswitchinterval()
-        sys.setswitchinterval(FIT_SWITCH_INTERVAL_S)
+    with stop_on_signals(stop.set, enabled=handle_signals):
         try:
-            while not fitting.done():
+            state = await dev.step(torques=zeros)
+            t_first = state.t
+            deadline = time.perf_counter()
+            while not collector.done:
                 if stop.is_set():
-                    raise CalibrationInterrupted("calibration interrupted while fitting")
-                await dev.step(torques=zeros)
-                await asyncio.sleep(0.002)
+                    raise CalibrationInterrupted(
+                        f"calibration interrupted after {collector.progress().points} points: "
+                        "zero torques sent, nothing fitted"
+                    )
+                if state.t - t_first > max_time_s:
+                    break
+                collector.update(state.t, model.counts_to_joints(state.counts))
+                if on_progress is not None:
+                    on_progress(collector.progress())
+                deadline += period
+                wait = deadline - time.perf_counter()
+                if wait > 0:
+                    await asyncio.sleep(wait)
+                else:
+                    deadline = time.perf_counter()
+                state = await dev.step(torques=zeros)
+            if collector.rough_offsets_rad is None:
+                raise CalibrationFailedError(
+                    f"no rest in the bottom-left corner within {max_time_s:g} s: nothing to fit"
+                )
+            fitting = loop.run_in_executor(
+                None,
+                lambda: fit_edges(
+                    model.links,
+                    model.workspace,
+                    collector.groups(),
+                    collector.rough_offsets_rad,
+                    min_group_points=collector.settings.min_points,
+                ),
+            )
+            # keep the box fed (zero torques) while the fit runs: the fit's thread must hand the
+            # interpreter back often enough for a step well within the box's 20 ms watchdog
+            switch = sys.getswitchinterval()
+            sys.setswitchinterval(FIT_SWITCH_INTERVAL_S)
+            try:
+                while not fitting.done():
+                    if stop.is_set():
+                        raise CalibrationInterrupted("calibration interrupted while fitting")
+                    await dev.step(torques=zeros)
+                    await asyncio.sleep(0.002)
+            finally:
+                sys.setswitchinterval(switch)
+            fit = await fitting
         finally:
-            sys.setswitchinterval(switch)
-        fit = await fitting
-    finally:
-        for sig in signals:
-            loop.remove_signal_handler(sig)
-        with contextlib.suppress(HapticError):
-            await dev.step(torques=zeros)
+            with contextlib.suppress(HapticError):
+                await dev.step(torques=zeros)
     progress = collector.progress()
     warnings = []
     for t in progress.traversals:

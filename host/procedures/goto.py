@@ -21,7 +21,6 @@ from __future__ import annotations
 import asyncio
 import contextlib
 import math
-import signal
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass, field, replace
 from typing import Any
@@ -41,6 +40,7 @@ from host.control.planar3 import (
 )
 from protocol.codes import FaultCode
 from protocol.errors import ConfigurationError
+from runtime.aio import stop_on_signals
 
 ZERO = (0.0, 0.0, 0.0)
 
@@ -51,7 +51,7 @@ def planar3_model(device: Any, what: str = "goto") -> Planar3R:
     if not isinstance(model, Planar3R):
         raise ConfigurationError(
             f"{what} drives the planar-robot report's 3R arm (device planar3); "
-            f"this device is {getattr(model, 'name', type(model).__name__)!r}"
+            f"this device is {model.name!r}"
         )
     return model
 
@@ -60,17 +60,8 @@ def planar3_model(device: Any, what: str = "goto") -> Planar3R:
 def _sigint_flag():
     """A flag set by SIGINT/SIGTERM while the block runs (the default handler outside)."""
     flag = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    installed = []
-    for sig in (signal.SIGINT, signal.SIGTERM):
-        with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-            loop.add_signal_handler(sig, flag.set)
-            installed.append(sig)
-    try:
+    with stop_on_signals(flag.set):
         yield flag
-    finally:
-        for sig in installed:
-            loop.remove_signal_handler(sig)
 
 
 class _Clock:
@@ -108,7 +99,7 @@ class _BoxWatch:
 
     def __init__(self, device: Any, period_s: float = 0.1) -> None:
         self.device = device
-        self.enabled = getattr(device, "box", None) is not None
+        self.enabled = device.box is not None
         self.period_s = period_s
         self.next_s = -math.inf
         self.faults: list[dict[str, Any]] = []

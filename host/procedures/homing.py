@@ -28,7 +28,6 @@ import asyncio
 import contextlib
 import dataclasses
 import math
-import signal
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -39,6 +38,7 @@ from devices.homing import Homing, HomingPhase
 from host.procedures.device_file import with_offset_counts
 from host.procedures.device_file import write_device_file as _write
 from protocol.errors import ConfigurationError, HapticError
+from runtime.aio import stop_on_signals
 
 #: how often a homing starts over after the box latched a fault
 MAX_RESTARTS = 3
@@ -58,9 +58,7 @@ class HomingInterrupted(HapticError):
 
 def check_homable(model: DeviceModel) -> None:
     """ConfigurationError unless the device model has a homing procedure."""
-    if not (
-        callable(getattr(model, "homing", None)) and callable(getattr(model, "rezeroed", None))
-    ):
+    if model.capabilities.homing is None:
         raise ConfigurationError(
             f"device {model.name!r} has no homing procedure (homing is for devices with "
             "relative encoders and mechanical stops, e.g. hiphad)"
@@ -197,7 +195,7 @@ class HomingRun:
         offsets = tuple(int(e.offset_counts) for e in rezeroed.encoders)
         before = tuple(int(e.offset_counts) for e in self.model.encoders)
         return HomingReport(
-            device=str((getattr(self.model, "params", None) or {}).get("name", self.model.name)),
+            device=str(self.model.params.get("name") or self.model.name),
             lower_rad=tuple(result.lower_rad),
             upper_rad=tuple(result.upper_rad),
             middle_rad=tuple(result.middle_rad),
@@ -238,46 +236,40 @@ async def home(
     n = dev.model.n_joints
     zeros = (0.0,) * n
     stop = asyncio.Event()
-    loop = asyncio.get_running_loop()
-    signals: list[int] = []
-    if handle_signals:
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):
-                loop.add_signal_handler(sig, stop.set)
-                signals.append(sig)
     restarts = 0
-    try:
-        while True:
-            core = HomingRun(dev.model, hold_s=hold_s, phase_timeout_s=phase_timeout_s)
-            seen = 0
-            state = await dev.read()
-            while not core.finished and core.failure is None:
-                if stop.is_set():
-                    raise HomingInterrupted("homing interrupted: zero torques sent, nothing found")
-                if state.box_fault:
+    with stop_on_signals(stop.set, enabled=handle_signals):
+        try:
+            while True:
+                core = HomingRun(dev.model, hold_s=hold_s, phase_timeout_s=phase_timeout_s)
+                seen = 0
+                state = await dev.read()
+                while not core.finished and core.failure is None:
+                    if stop.is_set():
+                        raise HomingInterrupted(
+                            "homing interrupted: zero torques sent, nothing found"
+                        )
+                    if state.box_fault:
+                        break
+                    torques = core.step(state.q, state.t)
+                    if on_event is not None:
+                        for event in core.events[seen:]:
+                            on_event(*event)
+                    seen = len(core.events)
+                    state = await dev.step(torques=torques)
+                if not state.box_fault:
                     break
-                torques = core.step(state.q, state.t)
+                restarts += 1
+                if restarts > max_restarts:
+                    raise HomingFailedError(
+                        f"homing failed: the box latched a fault {restarts} times "
+                        "(see python -m host status)"
+                    )
                 if on_event is not None:
-                    for event in core.events[seen:]:
-                        on_event(*event)
-                seen = len(core.events)
-                state = await dev.step(torques=torques)
-            if not state.box_fault:
-                break
-            restarts += 1
-            if restarts > max_restarts:
-                raise HomingFailedError(
-                    f"homing failed: the box latched a fault {restarts} times "
-                    "(see python -m host status)"
-                )
-            if on_event is not None:
-                on_event(state.t, -1, "the box latched a fault: cleared, starting over")
-            await dev.clear_fault()
-    finally:
-        for sig in signals:
-            loop.remove_signal_handler(sig)
-        with contextlib.suppress(HapticError):
-            await dev.step(torques=zeros)
+                    on_event(state.t, -1, "the box latched a fault: cleared, starting over")
+                await dev.clear_fault()
+        finally:
+            with contextlib.suppress(HapticError):
+                await dev.step(torques=zeros)
     return dataclasses.replace(core.report(), restarts=restarts)
 
 

@@ -57,7 +57,7 @@ class WebView:
         self.port = port
         #: the view's own copy of the device model (drawing never touches the loop's)
         self.model = copy.deepcopy(dev.model)
-        self.dim = getattr(self.model, "position_dim", None) or self.model.task_dim
+        self.dim = self.model.scene_dim
         self.info = wm.device_info(
             self.model,
             name=dev.device_name,
@@ -95,7 +95,7 @@ class WebView:
             raise HapticError(f"the live view did not start within {START_TIMEOUT_S:g} s")
         if self._error is not None:
             exc = self._error
-            why = getattr(exc, "strerror", None) or str(exc)
+            why = (exc.strerror if isinstance(exc, OSError) else None) or str(exc)
             raise ConfigurationError(
                 f"cannot serve the live view on {self.host}:{self.port}: {why}"
             ) from None
@@ -149,9 +149,9 @@ class WebView:
 
     def _refresh_scene(self, snapshot) -> None:
         """Read the running scene again when a run started or a scene was applied."""
-        run = getattr(self.dev, "_run", None)
-        scene = getattr(run, "scene", None)
-        key = (id(run), getattr(snapshot, "scene_version", 0))
+        run = self.dev.current_run or self.dev.last_run
+        scene = run.scene if run is not None else None
+        key = (id(run), snapshot.scene_version)
         if scene is None or key == self._scene_key:
             return
         self._scene_key = key

@@ -12,7 +12,8 @@ from das_emulator.board import Board
 from devices import DeviceError, NoValidSolutionError, family_class, known_families, load_device
 from devices.null import NullDevice
 from devices.registry import PARAMS_DIR
-from host.controller import ZERO_VOLTS, Controller
+from host.controller import Controller
+from host.cycle import Sample
 from host.rendering.scene import as_scene
 
 
@@ -87,8 +88,8 @@ def test_the_null_scene_commands_zero_and_the_loop_still_senses(null):
     controller = Controller(null, scene)
     counts = null.joints_to_counts((0.01, 0.0, -0.01, 0.0))
     for i in range(3):
-        volts = controller.cycle(counts, 0.001 * i)
-        assert volts == ZERO_VOLTS or all(v == 0.0 for v in volts)
+        volts = controller.cycle(Sample(counts, 0.001 * i)).volts
+        assert all(v == 0.0 for v in volts)
     assert controller.last_fault is None and controller.faulted_cycles == 0
     assert controller.tip == pytest.approx((0.01, 0.0, -0.01), abs=2e-5)
     assert all(math.isfinite(v) for v in controller.velocity)

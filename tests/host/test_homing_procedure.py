@@ -13,6 +13,7 @@ from devices import load_device
 from devices.base import DeviceError
 from devices.registry import params_path
 from host.controller import Controller, gravity_compensation_for
+from host.cycle import Sample
 from host.procedures.homing import (
     HomingFailedError,
     HomingRun,
@@ -109,7 +110,8 @@ def test_gravity_compensation_adds_the_quasi_static_torques_for_hiphad(hiphad):
     assert gravity_compensation_for(hiphad, None) is True  # HIPHAD carries its weight
     ctl = Controller(hiphad, None)
     q = (0.3, -0.4, 0.5)
-    assert ctl.sense((*hiphad.joints_to_counts(q), 0), 0.0)
+    counts = (*hiphad.joints_to_counts(q), 0)
+    assert ctl.sense(Sample(counts, 0.0))
     ctl.command_force((0.0, 0.0, 0.0))
     assert ctl.torques == pytest.approx(hiphad.gravity_torques(ctl.q), abs=1e-12)
     assert max(abs(t) for t in ctl.torques) > 0.1  # limb 3 carries the platform
@@ -124,17 +126,16 @@ def test_gravity_compensation_adds_the_quasi_static_torques_for_hiphad(hiphad):
     assert ctl.torques == pytest.approx(expected)
     # held while unarmed (the stability guard's first cycles), not after a box fault,
     # never added to joint torques given directly (homing)
-    ctl.armed = False
-    ctl.command_force(force)
+    ctl.command_force(force, armed=False)
     assert ctl.force == (0.0, 0.0, 0.0)
     assert ctl.torques == pytest.approx(hiphad.gravity_torques(ctl.q))
-    ctl.box_fault = True
-    assert ctl.command_force(force) == (0.0, 0.0, 0.0, 0.0)
-    ctl.box_fault, ctl.armed = False, True
+    assert ctl.sense(Sample(counts, 0.001, box_faulted=True))
+    assert ctl.command_force(force).volts == (0.0, 0.0, 0.0)
+    assert ctl.sense(Sample(counts, 0.002))
     ctl.command_torques((0.01, 0.0, 0.0))
     assert ctl.torques == (0.01, 0.0, 0.0)
     off = Controller(hiphad, None, gravity_compensation=False)
-    off.sense((*hiphad.joints_to_counts(q), 0), 0.0)
+    off.sense(Sample((*hiphad.joints_to_counts(q), 0), 0.0))
     off.command_force((0.0, 0.0, 0.0))
     assert off.torques == (0.0, 0.0, 0.0)
 

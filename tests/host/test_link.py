@@ -257,9 +257,9 @@ def test_free_running_base_sizes_keep_the_fixed_timeout_a_fixed_rate_adapts():
 
 def make_paced(rate=1000.0, rx=10, tx=24):
     rows = []
-    ctl = Controller(CartesianDevice(), WallScene(), record=rows.append)
+    ctl = Controller(CartesianDevice(), WallScene(), record=True)
     core = LockStepCore(ctl, SAMPLE_LAYOUTS[rx], CONTROL_LAYOUTS[tx])
-    core.new_run(ctl, pacer=Pacer(rate))
+    core.new_run(ctl, pacer=Pacer(rate), record=rows.append)
     return core, rows
 
 
@@ -311,8 +311,9 @@ def test_stopping_drops_a_held_command():
 
 def test_free_running_rows_have_no_period_error():
     rows = []
-    ctl = Controller(CartesianDevice(), WallScene(), record=rows.append)
+    ctl = Controller(CartesianDevice(), WallScene(), record=True)
     core = LockStepCore(ctl, SAMPLE_LAYOUTS[10], CONTROL_LAYOUTS[24])
+    core.new_run(ctl, record=rows.append)
     core.start(0.0)
     assert core.on_sample(sample(1), 0.0001) is not None
     assert core.send_at == math.inf and core.rate_hz is None and core.overruns == 0

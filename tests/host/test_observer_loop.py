@@ -12,6 +12,7 @@ import pytest
 from devices import load_device
 from host.control.teleop import load_teleop_params, make_law
 from host.controller import Controller
+from host.cycle import Sample
 from host.rendering.scene import Scene
 from host.telemetry import RECORD_COLUMNS
 
@@ -42,13 +43,17 @@ class HandleSim:
         self.x += dt * self.v
 
 
-def close_loop(ctl: Controller, sim: HandleSim, hand, seconds: float, t0: float = 0.0):
-    """Run the loop; returns (t, pose, velocity) per cycle."""
+def close_loop(
+    ctl: Controller, sim: HandleSim, hand, seconds: float, t0: float = 0.0, rows=None
+):
+    """Run the loop; returns (t, pose, velocity) per cycle (and each row into ``rows``)."""
     out = []
     n = round(seconds / DT)
     for k in range(n):
         t = t0 + k * DT
-        ctl.cycle(sim.counts(), t)
+        command = ctl.cycle(Sample(sim.counts(), t))
+        if rows is not None:
+            rows.append(command.row)
         out.append((t, sim.x.copy(), sim.v.copy(), ctl.hand, ctl.handle_velocity))
         sim.step(ctl.torques, hand(t))
     return out
@@ -73,10 +78,10 @@ def test_the_observer_runs_every_cycle_and_finds_the_hand_force() -> None:
         PlaneParams((0.0, home[1] + 0.002), (0.0, -1.0), 1000.0, damping_ns_per_m=20.0), 2
     )
     rows = []
-    ctl = Controller(twin, Scene("wall", 2, [wall]), record=rows.append)
+    ctl = Controller(twin, Scene("wall", 2, [wall]), record=True)
     sim = HandleSim(twin)
     hand = (0.0, 1.0, 0.0)
-    trace = close_loop(ctl, sim, lambda t: hand, 0.8)
+    trace = close_loop(ctl, sim, lambda t: hand, 0.8, rows=rows)
     # the last 0.3 s (the 0.24 mm counts and the stiff wall make the rest a small dither)
     estimates = np.array([r[3] for r in trace[-300:]])
     np.testing.assert_allclose(estimates.mean(axis=0), hand, atol=0.02)
@@ -101,8 +106,9 @@ def test_the_observer_runs_every_cycle_and_finds_the_hand_force() -> None:
 def test_without_an_observer_the_columns_are_nan() -> None:
     spbs = load_device("spbs")
     rows = []
-    ctl = Controller(spbs, Scene("free", 3, []), record=rows.append)
-    ctl.cycle(tuple(int(c) & 0xFFFF for c in spbs.joints_to_counts(spbs.home())), 0.0)
+    ctl = Controller(spbs, Scene("free", 3, []), record=True)
+    counts = tuple(int(c) & 0xFFFF for c in spbs.joints_to_counts(spbs.home()))
+    rows.append(ctl.cycle(Sample(counts, 0.0)).row)
     col = {name: i for i, name in enumerate(RECORD_COLUMNS)}
     for name in ("tip_rz", "force_mz", "hand_fx", "obs_wz", "slave_y", "env_mz"):
         assert math.isnan(rows[-1][col[name]]), name
@@ -148,7 +154,7 @@ def test_a_law_that_refuses_its_input_zeroes_the_command_and_says_why() -> None:
     law.wrench = broken
     ctl = Controller(twin, free_space(), law=law)
     sim = HandleSim(twin)
-    assert ctl.cycle(sim.counts(), 0.0) == (0.0, 0.0, 0.0, 0.0)
+    assert ctl.cycle(Sample(sim.counts(), 0.0)).volts == (0.0, 0.0, 0.0, 0.0)
     assert "control law four-channel" in ctl.last_fault and "finite" in ctl.last_fault
 
 

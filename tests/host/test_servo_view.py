@@ -6,12 +6,11 @@ from __future__ import annotations
 import dataclasses
 import io
 import math
-from types import SimpleNamespace
 
 from rich.console import Console
 
 from host.dashboard import DEFAULT_REFRESH_HZ, Dashboard, format_summary, render, sample_snapshot
-from host.device import _Run
+from host.guard import guard_rate
 from host.results import RunResult
 from host.telemetry import Percentiles
 
@@ -78,8 +77,7 @@ def test_the_result_keys():
 
 def test_the_guard_names_the_rate_it_judged_at():
     def judged(rate_hz, measured):
-        run = SimpleNamespace(rate_hz=rate_hz, GUARD_KEEPS_UP=_Run.GUARD_KEEPS_UP)
-        return _Run._guard_rate(run, measured)
+        return guard_rate(measured, rate_hz)
 
     assert judged(None, 9876.4) == (9876.4, "the measured rate of 9876 Hz")
     assert judged(1000.0, 998.0) == (1000.0, "the configured rate of 1000 Hz")

@@ -9,6 +9,7 @@ from pathlib import Path
 import pytest
 
 from host.controller import Controller
+from host.cycle import Sample
 from host.rendering.contacts import PlaneParams, PlaneWall
 from host.rendering.errors import SceneError
 from host.rendering.fields import DampingArea, DampingAreaParams
@@ -125,14 +126,14 @@ def test_the_controller_renders_a_function_scene_and_checks_its_output():
         return (0.05, 0.0, 0.0)
 
     ctl = Controller(CartesianDevice(), as_scene(push, 3))
-    volts = ctl.cycle((100, 0, 0, 0), 0.0)
+    volts = ctl.cycle(Sample((100, 0, 0, 0), 0.0)).volts
     assert calls and ctl.force == (0.05, 0.0, 0.0) and volts[0] != 0.0
     # the wrong number of components, or a NaN, zeroes the command (the controller's check)
     short = Controller(CartesianDevice(), as_scene(lambda x, v, dt: (1.0, 0.0), 3))
-    assert short.cycle((100, 0, 0, 0), 0.0) == (0.0, 0.0, 0.0, 0.0)
+    assert short.cycle(Sample((100, 0, 0, 0), 0.0)).volts == (0.0, 0.0, 0.0)
     assert "component" in short.last_fault
     bad = Controller(CartesianDevice(), as_scene(lambda x, v, dt: (math.nan, 0.0, 0.0), 3))
-    assert bad.cycle((100, 0, 0, 0), 0.0) == (0.0, 0.0, 0.0, 0.0)
+    assert bad.cycle(Sample((100, 0, 0, 0), 0.0)).volts == (0.0, 0.0, 0.0)
 
 
 def test_the_guard_names_a_function_scene_it_cannot_judge_and_judges_a_declared_one():
