@@ -14,7 +14,8 @@ import struct
 from rich.console import Console
 from rich.table import Table
 
-from bench.timing import per_call_ns, positive_int
+from bench.options import add_json_argument, add_repeat_argument, positive_int
+from bench.timing import per_call_ns
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS, PacketLayout
 
 GOAL_RATIO = 1.5
@@ -24,10 +25,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--number", type=positive_int, default=50_000, help="calls per timing run (>= 1)"
     )
-    parser.add_argument(
-        "--repeat", type=positive_int, default=7, help="timing runs, the best is kept (>= 1)"
-    )
-    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    add_repeat_argument(parser, 7, "timing runs, the best is kept (>= 1)", metavar=None)
+    add_json_argument(parser)
 
 
 def _cases(layout: PacketLayout):

@@ -29,7 +29,8 @@ import time
 
 from rich.table import Table
 
-from bench.timing import known_device, positive_int, report_console
+from bench.options import add_json_argument, known_device, positive_int
+from bench.timing import report_console
 from das_emulator.board import Board
 from das_emulator.firmware import BoxFirmware, FirmwareConfig
 from devices import available_devices
@@ -56,7 +57,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="A,B",
         help="devices of the plant table, comma-separated (default: every shipped device)",
     )
-    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    add_json_argument(parser)
 
 
 def device_list(text: str) -> list[str]:
@@ -98,6 +99,7 @@ def handle_us(device: str, rx: int, tx: int, rate_hz: float, n: int) -> tuple[fl
             if defer:
                 after(i * dt)  # what the servers do once the reply has left
             if sample.has("seq"):
+                assert reply is not None  # every command of this stream is answered
                 echo = sample.unpack(reply.data)[4]
         assert fw.counters.duplicate == 0 and fw.counters.late == 0
         out.append(critical / n * 1e6)
@@ -134,7 +136,7 @@ def echo_us(rx: int, tx: int, n: int, firmware: BoxFirmware | None = None) -> tu
             if firmware is not None:
                 now = clock() - t_start
                 out = firmware.handle_command(data, addr, "udp", now)
-                server.sendto(out.data, addr)
+                server.sendto(out.data, addr)  # type: ignore[union-attr]  # always answered
                 got = client.recv(2048)
                 waited += clock() - t_send
                 firmware.after_reply(clock() - t_start)  # the servers' work after the reply

@@ -37,8 +37,10 @@ from pathlib import Path
 import numpy as np
 
 import host
+from bench.options import add_json_argument
 from bench.timing import report_console
 from devices import load_device
+from devices.hiphad import Hiphad
 from host.testing import EmulatorProcess
 from protocol.errors import HapticError
 
@@ -184,7 +186,9 @@ async def run_sweeps(
                 raise HapticError(f"the box latched a fault {retries} times during the sweeps")
             await dev.clear_fault()
             state = await dev.read()
-        out[group[-1].sweep_joint] = np.array(rows)
+        swept = group[-1].sweep_joint
+        assert swept is not None  # each group ends with its sweep
+        out[swept] = np.array(rows)
     await dev.step(torques=(0.0,) * model.n_joints)
     return out
 
@@ -292,10 +296,11 @@ def plot(binned: dict[int, np.ndarray], path: Path) -> None:
     plt.close(fig)
 
 
-def model_table(step_deg: float = 17.0) -> list[tuple[float, float, float, float]]:
+def model_table(step_deg: float = 17.0) -> list[tuple[float, ...]]:
     """Without the emulator: the gravity torque of each actuator (mN*m) along its own axis'
     path, the other two at zero (the paths of Figs 10-12)."""
     model = load_device("hiphad")
+    assert isinstance(model, Hiphad)
     rows = []
     for a in np.arange(-68.0, 68.0 + 1e-9, step_deg):
         r = [float(a)]
@@ -322,7 +327,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     parser.add_argument(
         "--csv", type=Path, default=None, metavar="FILE", help="the 1 deg bins of every sweep"
     )
-    parser.add_argument("--json", action="store_true", help="print the summary as JSON")
+    add_json_argument(parser, "summary")
 
 
 async def _measure(das: str, mgmt_port: int, plan_of) -> dict[int, np.ndarray]:

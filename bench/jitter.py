@@ -40,7 +40,14 @@ import numpy as np
 from rich.table import Table
 
 import host
-from bench.timing import comma_choices, positive_float, report_console
+from bench.options import (
+    add_driver_argument,
+    add_duration_argument,
+    add_json_argument,
+    comma_choices,
+    positive_float,
+)
+from bench.timing import report_console
 from host.dashboard import DEFAULT_REFRESH_HZ
 from host.pacing import Pacer, check_rate
 from host.testing import EmulatorProcess
@@ -64,13 +71,7 @@ VARIANTS: dict[str, float | None] = {
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration",
-        type=positive_float,
-        default=60.0,
-        metavar="S",
-        help="seconds per variant (default %(default)g)",
-    )
+    add_duration_argument(parser, 60.0, "seconds per variant")
     parser.add_argument(
         "--rate",
         type=positive_float,
@@ -78,11 +79,8 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="HZ",
         help="the servo rate (default %(default)g)",
     )
-    parser.add_argument(
-        "--driver",
-        type=comma_choices("asyncio", "busy-poll"),
-        default="asyncio",
-        help="asyncio (default), busy-poll, or asyncio,busy-poll",
+    add_driver_argument(
+        parser, several=True, help="asyncio (default), busy-poll, or asyncio,busy-poll"
     )
     parser.add_argument(
         "--variants",
@@ -104,7 +102,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="MS",
         help="count the command periods longer than this (default %(default)g ms)",
     )
-    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    add_json_argument(parser)
 
 
 SCHEDULINGS = ("normal", "realtime")

@@ -20,12 +20,14 @@ from __future__ import annotations
 import argparse
 import itertools
 import json
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 from rich.table import Table
 
-from bench.timing import calibrate_number, known_device, per_call_ns, report_console
+from bench.options import add_json_argument, known_device
+from bench.timing import calibrate_number, per_call_ns, report_console
 from devices import DeviceModel, available_devices, load_device
 
 GOAL_DEVICE = "spbs"
@@ -44,7 +46,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "shipped device",
     )
     parser.add_argument("--quick", action="store_true", help="short runs (a few seconds)")
-    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    add_json_argument(parser)
 
 
 def _timer(quick: bool) -> Callable[[Callable[[], object]], float]:
@@ -65,6 +67,14 @@ def _configurations(device: DeviceModel, n: int = 64) -> list[tuple[float, ...]]
     return [tuple(float(x) for x in q) for q in qs]
 
 
+@runtime_checkable
+class FloatJacobian(Protocol):
+    """A device with a tip Jacobian in plain floats beside its numpy one (what its torque map
+    uses each cycle)."""
+
+    def jacobian_floats(self, q: Sequence[float]) -> Sequence[Sequence[float]]: ...
+
+
 def bare_solve_us(us: Callable[[Callable[[], object]], float]) -> float:
     rng = np.random.default_rng(0)
     a = rng.normal(size=(3, 3)) + 3 * np.eye(3)
@@ -75,7 +85,7 @@ def bare_solve_us(us: Callable[[Callable[[], object]], float]) -> float:
 def measure_device(device: DeviceModel, us) -> dict:
     nxt = itertools.cycle(_configurations(device)).__next__
     force = tuple(float(x) for x in np.linspace(1.0, 2.0, device.task_dim))
-    plain_j = getattr(device, "jacobian_floats", None)
+    plain_j = device.jacobian_floats if isinstance(device, FloatJacobian) else None
 
     def loop_cycle() -> object:  # what the controller does each cycle: tip, then torques
         q = nxt()

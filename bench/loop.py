@@ -37,82 +37,49 @@ gives the CPU the page's processes took while connected (and while on about:blan
 from __future__ import annotations
 
 import argparse
-import asyncio
-import contextlib
 import json
-import os
-import shutil
 import statistics
-import subprocess
-import sys
-import time
+from collections.abc import Callable, Iterable
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 import host
+from bench.cases import CASES, box, connect, rows
+from bench.options import (
+    add_cpus_argument,
+    add_driver_argument,
+    add_duration_argument,
+    add_json_argument,
+    add_packet_sizes,
+    add_repeat_argument,
+    add_transport_argument,
+    comma_choices,
+    items,
+)
+from bench.page import measure_pages, print_page_report
 from bench.pingpong import EchoServer, ping
 from bench.pingpong import measure as ping_measure
-from bench.timing import (
-    Placement,
-    add_cpus_argument,
-    comma_choices,
-    host_placed,
-    paired_ratios,
-    pin,
-    positive_float,
-    positive_int,
-    report_console,
-)
+from bench.placement import PRIORITIES, Placement, host_placed
+from bench.timing import paired_ratios, progress_bar, report_console
 from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError, HapticError
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS
 from runtime.aio import run as run_async
-from runtime.options import add_packet_size_arguments
 
 GOALS = {"asyncio": 0.8, "busy-poll": 0.5}
-#: the scene of the null row: a list of no effects, free space (``host.as_scene``)
-NULL_SCENE: list = []
-#: device -> (the device the host and the emulator run, the scene, what the report calls it,
-#: the emulator's physics): SPBS with its multibody plant and the operator's hand pushing into
-#: the wall; the null device with the simple plant and no hand, since its row is the
-#: framework's own cost, and the emulated physics is the box's work, not the framework's
-#: (MuJoCo and the hand took the box's CPU to 0.96 at 10 kHz, and the loop from 12.9 to
-#: 7.9-9.8 kHz, when the null row ran them)
-CASES = {
-    "spbs": ("spbs", "wall", "wall", ("--operator", "wall-push")),
-    "null": ("null", NULL_SCENE, "null scene", ("--plant", "simple", "--operator", "idle")),
-}
 #: the row the goals are for: the framework's own cost
 GOAL_CASE = "null"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration",
-        type=positive_float,
-        default=2.0,
-        metavar="S",
-        help="seconds per run, framework and baseline alike (default %(default)g)",
-    )
-    parser.add_argument(
-        "--repeat",
-        type=positive_int,
-        default=3,
-        metavar="N",
-        help="framework/baseline pairs per row, run alternately (default %(default)s)",
-    )
-    parser.add_argument(
-        "--transport",
-        type=comma_choices("udp", "tcp"),
-        default="udp,tcp",
-        help="udp, tcp or udp,tcp (default)",
-    )
-    parser.add_argument(
-        "--driver",
-        type=comma_choices(*GOALS),
-        default="asyncio,busy-poll",
+    add_duration_argument(parser, 2.0, "seconds per run, framework and baseline alike")
+    add_repeat_argument(parser, 3, "framework/baseline pairs per row, run alternately")
+    add_transport_argument(parser, several=True)
+    add_driver_argument(
+        parser,
+        several=True,
+        default=",".join(GOALS),
         help="asyncio, busy-poll or asyncio,busy-poll (default)",
     )
     parser.add_argument(
@@ -131,9 +98,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "client); with the packet sizes without sequence numbers only (8/16, the default)",
     )
     add_cpus_argument(parser)
-    add_packet_size_arguments(
-        parser, rx_help="sample size the box sends", tx_help="command size the host sends"
-    )
+    add_packet_sizes(parser)
     parser.add_argument(
         "--page",
         choices=("none", "browser", "client"),
@@ -144,12 +109,12 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
     )
     parser.add_argument(
         "--page-priority",
-        choices=tuple(PAGE_PRIORITIES),
+        choices=tuple(PRIORITIES),
         default="nice",
         help="the CPU priority of the page's processes (--page): nice (nice 19, default), idle "
         "(SCHED_IDLE) or normal (as the loop and the box); a viewer is not the real-time part",
     )
-    parser.add_argument("--json", action="store_true", help="print the rows as JSON")
+    add_json_argument(parser)
 
 
 def closed_loop(
@@ -163,16 +128,11 @@ def closed_loop(
 ) -> host.RunResult:
     """One run of ``device`` (a key of ``CASES``) against a fresh emulator subprocess, the
     emulator on the box's CPU; the caller places this process."""
-    model, scene, _, physics = CASES[device]
-    args = ["--device", model, *physics, "--quiet"]
-    if driver == "busy-poll" and transport == "udp":
-        # both ends spin, like the raw busy-poll ping-pong (the emulator spins on UDP only:
-        # a spinning thread would starve its event loop, which serves TCP)
-        args.append("--busy-poll")
-    with EmulatorProcess(args) as emu:
-        if placement is not None:
-            pin(emu.proc.pid, placement.box)
-        return run_loop(emu, transport, driver, rx, tx, duration_s, device=model, scene=scene)
+    case = CASES[device]
+    with box(device, transport, driver, placement) as emu:
+        return run_loop(
+            emu, transport, driver, rx, tx, duration_s, device=case.model, scene=case.scene
+        )
 
 
 def run_loop(
@@ -190,21 +150,9 @@ def run_loop(
     """One closed-loop run of ``device`` over ``scene``, through the public API: against the
     emulator ``emu``, or (``emu`` None) against the box without a management channel at
     ``das`` (``raw=True``)."""
-    if emu is not None:
-        where = {"das": emu.das, "mgmt_port": emu.mgmt_port}
-    else:
-        where = {"das": das, "raw": True, "check_device": False}
 
     async def go() -> host.RunResult:
-        async with host.connect(
-            **where,
-            device=device,
-            transport=transport,
-            driver=driver,
-            rx_bytes=rx,
-            tx_bytes=tx,
-            connect_timeout_s=2.0,
-        ) as dev:
+        async with connect(emu, transport, driver, rx, tx, device=device, das=das) as dev:
             return await dev.run(scene, duration_s=duration_s, stability="warn")
 
     return run_async(go())
@@ -229,11 +177,11 @@ def host_alone(
     """The host's loop rate against the raw echo server (a box that answers at once, as a box
     without a management channel, ``raw=True``), the server on the box's CPU: the host's
     share of the cycle without the emulator's."""
-    model, scene, _, _ = CASES[device]
+    case = CASES[device]
     box_cpu = None if placement is None else placement.box
     with EchoServer(transport, False, tx, rx, box_cpu) as server:
         result = run_loop(
-            None, transport, driver, rx, tx, duration_s, device=model, scene=scene,
+            None, transport, driver, rx, tx, duration_s, device=case.model, scene=case.scene,
             das=f"127.0.0.1:{server.port}",
         )  # fmt: skip
     if not result.ok:
@@ -245,11 +193,9 @@ def box_alone(
     transport: str, rx: int, tx: int, duration_s: float, device: str, placement: Placement | None
 ) -> float:
     """The raw blocking client's round trips a second against the emulator (as the row runs
-    it, on the box's CPU): the box's share of the cycle without the host's."""
-    model, _, _, physics = CASES[device]
-    with EmulatorProcess(["--device", model, *physics, "--quiet"]) as emu:
-        if placement is not None:
-            pin(emu.proc.pid, placement.box)
+    it, on the box's CPU; the asyncio row's box, which does not spin): the box's share of the
+    cycle without the host's."""
+    with box(device, transport, "asyncio", placement) as emu:
         return ping(transport, emu.data_port, rx, tx, duration_s).rate_hz
 
 
@@ -327,7 +273,7 @@ def measure_row(
     goal = GOALS[driver] if device == GOAL_CASE else None
     return {
         "device": device,
-        "scene": CASES[device][2],
+        "scene": CASES[device].label,
         "transport": transport,
         "driver": driver,
         "rx": rx,
@@ -351,505 +297,34 @@ def measure_row(
 
 
 def measure(
-    transports,
-    drivers,
+    transports: Iterable[str],
+    drivers: Iterable[str],
     rx: int,
     tx: int,
     duration_s: float,
     *,
-    devices=("spbs", "null"),
+    devices: Iterable[str] = ("spbs", "null"),
     repeat: int = 3,
     placement: Placement | None = None,
-    step=None,
+    step: Callable[[str], None] | None = None,
     split: bool = False,
 ) -> list[dict]:
     """Every (device, transport, driver) row, this process on the host's CPU throughout."""
     if split:
         check_split(rx, tx)
-    rows = []
+    measured = []
     with host_placed(placement):
-        for device in devices:
-            for transport in transports:
-                for driver in drivers:
-                    rows.append(
-                        measure_row(
-                            device,
-                            transport,
-                            driver,
-                            rx,
-                            tx,
-                            duration_s,
-                            repeat,
-                            placement,
-                            step,
-                            split,
-                        )
-                    )
-    return rows
-
-
-# ---- the live view's cost: with and without a page (--page) ------------------------------------
-
-#: the page's Chromium: headless, offline, no GPU (the browser tests use the same)
-CHROMIUM_ARGS = [
-    "--headless",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-    "--use-gl=angle",
-    "--use-angle=swiftshader",
-    "--enable-unsafe-swiftshader",
-]
-
-
-#: the page's CPU priority (--page-priority): what the report says, and how it is set
-PAGE_PRIORITIES = {
-    "idle": "SCHED_IDLE",
-    "nice": "nice 19",
-    "normal": "normal priority",
-}
-
-
-#: prctl(2) option and capability(7) number: drop a capability from the bounding set
-_PR_CAPBSET_DROP = 24
-_CAP_SYS_NICE = 23
-
-
-def drop_priority_raising() -> bool:
-    """Drop CAP_SYS_NICE from this process's bounding set, so that the programs it starts
-    from now on (the browser) cannot raise their threads' priority above what they inherit.
-    Chromium sets its compositor and I/O threads to nice -8 and others to nice 0 where it
-    may, which a root process may: then a browser started at nice 19 competes with the box
-    at the box's own priority and above. A user's browser on a desktop has no such
-    capability. False where the bounding set cannot be changed (not root): there the
-    browser could not raise its priority anyway."""
-    import ctypes
-
-    libc = ctypes.CDLL(None, use_errno=True)
-    return libc.prctl(_PR_CAPBSET_DROP, _CAP_SYS_NICE, 0, 0, 0) == 0
-
-
-def lower_priority(priority: str) -> None:
-    """This process at ``priority`` (a key of ``PAGE_PRIORITIES``), before it starts the
-    page's processes: they inherit it (a browser's children all run below the loop and the
-    box, which keep the normal priority), and cannot raise it again
-    (``drop_priority_raising``)."""
-    if priority == "idle":
-        os.sched_setscheduler(0, os.SCHED_IDLE, os.sched_param(0))
-    elif priority == "nice":
-        os.nice(19)
-    if priority != "normal":
-        drop_priority_raising()
-
-
-def _tree(root: int) -> dict[int, list[str]]:
-    """Process ``root`` and every process below it: pid -> the fields of its stat after the
-    name."""
-    stats: dict[int, list[str]] = {}
-    for entry in os.listdir("/proc"):
-        if not entry.isdigit():
-            continue
-        try:
-            with open(f"/proc/{entry}/stat") as f:
-                stats[int(entry)] = f.read().rsplit(")", 1)[1].split()
-        except OSError:
-            continue
-    found, todo = {}, [root]
-    while todo:
-        pid = todo.pop()
-        if pid in stats:
-            found[pid] = stats[pid]
-            todo.extend(child for child, fields in stats.items() if int(fields[1]) == pid)
-    return found
-
-
-def keep_tree_on_own_cpus() -> None:
-    """Every thread of this process and of the processes below it back onto this process's
-    CPUs: software GL (SwiftShader's worker threads in Chromium's GPU process) pins its
-    workers to CPUs of its own choosing, the host's among them, whatever the affinity it
-    inherited."""
-    cpus = os.sched_getaffinity(0)
-    for pid in _tree(os.getpid()):
-        with contextlib.suppress(OSError):
-            for tid in os.listdir(f"/proc/{pid}/task"):
-                with contextlib.suppress(OSError):
-                    if os.sched_getaffinity(int(tid)) != cpus:
-                        os.sched_setaffinity(int(tid), cpus)
-
-
-def tree_cpu_ticks(root: int) -> dict[int, int]:
-    """The CPU time (user + system, clock ticks) of process ``root`` and of every process
-    below it (a browser's renderer, GPU and utility processes), by pid."""
-    # utime and stime: fields 14 and 15 of stat, 12 and 13 after the name
-    return {pid: int(f[11]) + int(f[12]) for pid, f in _tree(root).items()}
-
-
-class PageProcess:
-    """A page on the live view at ``url`` in a process of its own (``python -m bench.loop
-    --page-process KIND URL``), told over its stdin to connect (``on``), to leave the view
-    (``off``: the websocket closed, a browser on about:blank) and to ``stop``; each command is
-    answered once done."""
-
-    def __init__(self, kind: str, url: str, cpu: int | None, priority: str = "normal") -> None:
-        self.kind = kind
-        self.proc = subprocess.Popen(
-            [sys.executable, "-m", "bench.loop", "--page-process", kind, url, priority],
-            stdin=subprocess.PIPE,
-            stdout=subprocess.PIPE,
-            stderr=subprocess.PIPE,
-            text=True,
-        )
-        if cpu is not None:  # before the page starts its own processes: they inherit it
-            pin(self.proc.pid, cpu)
-        self._expect("connected")
-
-    def _expect(self, word: str) -> str:
-        line = self.proc.stdout.readline()
-        if not line.startswith(word):
-            self.proc.kill()
-            why = (self.proc.stderr.read() or line).strip().splitlines()
-            raise HapticError(f"the {self.kind} page: {why[-1] if why else 'no answer'}")
-        return line
-
-    def set(self, on: bool) -> None:
-        self.proc.stdin.write("on\n" if on else "off\n")
-        self.proc.stdin.flush()
-        self._expect("connected" if on else "off")
-
-    def stop(self) -> tuple[int, float, float, float, float]:
-        """End the page; the snapshots it received while connected, for how long (s,
-        measured by the page) and the CPU time its processes took meanwhile (s); how long
-        it was off (s, loading and leaving the page apart) and their CPU time then."""
-        try:
-            self.proc.stdin.write("stop\n")
-            self.proc.stdin.flush()
-            line = self._expect("received")
-        except (OSError, HapticError):
-            return 0, 0.0, 0.0, 0.0, 0.0
-        finally:
-            with contextlib.suppress(subprocess.TimeoutExpired):
-                self.proc.wait(30)
-            if self.proc.poll() is None:
-                self.proc.kill()
-        words = line.split()
-        return int(words[1]), *(float(w) for w in words[2:6])
-
-
-def page_windows(
-    emu: EmulatorProcess,
-    transport: str,
-    driver: str,
-    rx: int,
-    tx: int,
-    window_s: float,
-    pairs: int,
-    *,
-    device: str,
-    scene: object,
-    page: str,
-    page_cpu: int | None,
-    page_priority: str = "normal",
-) -> dict:
-    """One run of the loop with the live view served, the page connected and disconnected in
-    turn: ``pairs`` pairs of windows of ``window_s`` seconds (with, without; then without,
-    with: ABBA, so that a slow drift cancels), each after a settling pause, the loop's rate
-    counted in each from its cycle counter."""
-
-    async def go() -> dict:
-        async with host.connect(
-            emu.das,
-            mgmt_port=emu.mgmt_port,
-            device=device,
-            transport=transport,
-            driver=driver,
-            rx_bytes=rx,
-            tx_bytes=tx,
-            connect_timeout_s=2.0,
-            web=0,
-        ) as dev:
-            viewer = await asyncio.to_thread(
-                PageProcess, page, dev.web_url, page_cpu, page_priority
+        for device, transport, driver in rows(devices, transports, drivers):
+            row = measure_row(
+                device, transport, driver, rx, tx, duration_s, repeat, placement, step, split
             )
-            run = asyncio.create_task(dev.run(scene, stability="warn"))
-            on_rates, off_rates, ratios = [], [], []
-            try:
-                await asyncio.sleep(PAGE_SETTLE_S + 0.5)  # past the stability guard's cycles
-                on = True
-                for k in range(pairs):
-                    rates = {}
-                    for state in (True, False) if k % 2 == 0 else (False, True):
-                        if state != on:
-                            await asyncio.to_thread(viewer.set, state)
-                            on = state
-                        await asyncio.sleep(PAGE_SETTLE_S)
-                        a = dev.snapshot()
-                        await asyncio.sleep(window_s)
-                        b = dev.snapshot()
-                        rates[state] = (b.cycles - a.cycles) / (b.elapsed_s - a.elapsed_s)
-                        if run.done():
-                            break
-                    if run.done():
-                        break
-                    on_rates.append(rates[True])
-                    off_rates.append(rates[False])
-                    ratios.append(rates[True] / rates[False] if rates[False] else 0.0)
-            finally:
-                dev.stop()
-                result = await run
-                received, connected_s, cpu_on_s, off_s, cpu_off_s = await asyncio.to_thread(
-                    viewer.stop
-                )
-            if not result.ok or not ratios:
-                raise HapticError(
-                    f"{device} {transport} {driver}: the loop ended {result.outcome.value}: "
-                    f"{result.error}"
-                )
-            return {
-                "with_page_rates_hz": on_rates,
-                "without_page_rates_hz": off_rates,
-                "ratios": ratios,
-                "received": received,
-                "connected_s": connected_s,
-                "cpu_on_s": cpu_on_s,
-                "off_s": off_s,
-                "cpu_off_s": cpu_off_s,
-            }
-
-    return run_async(go())
-
-
-#: the pause after the page connects or leaves, before a window is counted (s)
-PAGE_SETTLE_S = 0.3
-
-
-def measure_page_row(
-    device: str,
-    transport: str,
-    driver: str,
-    rx: int,
-    tx: int,
-    window_s: float,
-    pairs: int,
-    placement: Placement | None,
-    page: str,
-    step=None,
-    page_priority: str = "normal",
-) -> dict:
-    """The loop's rate with the page connected and without it, interleaved in one run."""
-    model, scene, _, physics = CASES[device]
-    args = ["--device", model, *physics, "--quiet"]
-    if driver == "busy-poll" and transport == "udp":
-        args.append("--busy-poll")
-    if step is not None:
-        step(f"{device} {transport} {driver}: {pairs} pairs of windows with/without the page")
-    with EmulatorProcess(args) as emu:
-        if placement is not None:
-            pin(emu.proc.pid, placement.box)
-        got = page_windows(
-            emu, transport, driver, rx, tx, window_s, pairs, device=model, scene=scene,
-            page=page, page_cpu=None if placement is None else placement.box,
-            page_priority=page_priority,
-        )  # fmt: skip
-    ratios = got["ratios"]
-    return {
-        "device": device,
-        "scene": CASES[device][2],
-        "transport": transport,
-        "driver": driver,
-        "rx": rx,
-        "tx": tx,
-        "repeat": pairs,
-        "duration_s": window_s,
-        "page": page,
-        "page_priority": page_priority,
-        "cpus": None if placement is None else placement.as_dict(),
-        "with_page_rate_hz": statistics.median(got["with_page_rates_hz"]),
-        "with_page_rates_hz": got["with_page_rates_hz"],
-        "without_page_rate_hz": statistics.median(got["without_page_rates_hz"]),
-        "without_page_rates_hz": got["without_page_rates_hz"],
-        # as the page counted them while connected
-        "page_snapshots_per_s": got["received"] / got["connected_s"] if got["connected_s"] else 0.0,
-        # the page's processes' CPU (cores) while connected, and while on about:blank
-        "page_cpu_cores": got["cpu_on_s"] / got["connected_s"] if got["connected_s"] else 0.0,
-        "page_idle_cpu_cores": got["cpu_off_s"] / got["off_s"] if got["off_s"] else 0.0,
-        "ratio": statistics.median(ratios),
-        "ratio_min": min(ratios),
-        "ratio_max": max(ratios),
-        "ratios": ratios,
-        "goal": 0.95,
-        "goal_met": statistics.median(ratios) >= 0.95,
-    }
-
-
-def print_page_report(rows: list[dict], args: argparse.Namespace) -> None:
-    where = "not pinned" if args.cpus is None else str(args.cpus)
-    t = Table(
-        title=f"closed loop with the live view and a {args.page} page connected "
-        f"({PAGE_PRIORITIES[args.page_priority]}), beside the same loop without it, one run: "
-        f"median of {args.repeat} pairs of {args.duration:g} s windows, interleaved, {where}"
-    )
-    for col in ("device, scene", "transport", "driver", "with page Hz", "without Hz",
-                "page snapshots/s", "page CPU", "ratio", "min..max", "goal"):  # fmt: skip
-        t.add_column(col, justify="right")
-    for r in rows:
-        colour = "green" if r["goal_met"] else "red"
-        t.add_row(
-            f"{r['device']}, {r['scene']}",
-            r["transport"],
-            r["driver"],
-            f"{r['with_page_rate_hz']:.0f}",
-            f"{r['without_page_rate_hz']:.0f}",
-            f"{r['page_snapshots_per_s']:.1f}",
-            f"{r['page_cpu_cores']:.2f} ({r['page_idle_cpu_cores']:.2f})",
-            f"[{colour}]{r['ratio']:.3f}[/]",
-            f"{r['ratio_min']:.3f}..{r['ratio_max']:.3f}",
-            f">= {r['goal']}",
-        )
-    console = report_console()
-    console.print(t)
-    console.print(
-        "ratio: the median over the pairs of windows of the loop's rate with the page connected "
-        "/ without it, in one run (ABBA order, a settling pause before each window); the page "
-        "runs in a process of its own on the box's CPU, the view's server in a thread of the "
-        "host's process, at the priority in the title; page snapshots/s: as the page counted "
-        "them while connected; page CPU: the cores its processes took while connected (and "
-        "while on about:blank)."
-    )
-
-
-class _PageClock:
-    """What a page process counts: the time it was connected and off, and its processes'
-    CPU time in each (``tree_cpu_ticks`` of this process: the browser and its children; a
-    process that ended in a window loses its last part)."""
-
-    def __init__(self) -> None:
-        self.on_s = self.off_s = self.cpu_on_s = self.cpu_off_s = 0.0
-        self.received = 0
-        self._state: bool | None = None
-        self._t = 0.0
-        self._ticks: dict[int, int] = {}
-
-    def mark(self, on: bool | None) -> None:
-        """The page is now connected (True), off (False), or loading, leaving or ending
-        (None: not counted)."""
-        t, ticks = time.monotonic(), tree_cpu_ticks(os.getpid())
-        cpu = sum(n - self._ticks.get(pid, 0) for pid, n in ticks.items()) / os.sysconf(
-            "SC_CLK_TCK"
-        )
-        if self._state is True:
-            self.on_s += t - self._t
-            self.cpu_on_s += cpu
-        elif self._state is False:
-            self.off_s += t - self._t
-            self.cpu_off_s += cpu
-        self._state, self._t, self._ticks = on, t, ticks
-
-    def report(self) -> None:
-        self.mark(None)
-        print(
-            f"received {self.received} {self.on_s:.3f} {self.cpu_on_s:.3f} {self.off_s:.3f} "
-            f"{self.cpu_off_s:.3f}",
-            flush=True,
-        )
-
-
-async def _page_client(url: str) -> None:
-    """A websocket reader: ``on`` connects (reads every snapshot), ``off`` disconnects."""
-    import aiohttp
-
-    loop = asyncio.get_running_loop()
-    clock = _PageClock()
-    async with aiohttp.ClientSession() as session:
-        reader: asyncio.Task | None = None
-
-        async def read(first: asyncio.Future) -> None:
-            async with session.ws_connect(url + "ws") as ws:
-                async for msg in ws:
-                    if msg.type != aiohttp.WSMsgType.TEXT:
-                        break
-                    json.loads(msg.data)  # read it as the page does
-                    clock.received += 1
-                    if not first.done():
-                        first.set_result(None)
-
-        command = "on"
-        while command != "stop":
-            if command == "on" and reader is None:
-                first = loop.create_future()
-                reader = asyncio.create_task(read(first))
-                await first
-                clock.received -= 1  # the first came before the clock started
-                clock.mark(True)
-                print("connected", flush=True)
-            elif command == "off" and reader is not None:
-                clock.mark(False)
-                reader.cancel()
-                with contextlib.suppress(asyncio.CancelledError):
-                    await reader
-                reader = None
-                print("off", flush=True)
-            command = (await loop.run_in_executor(None, sys.stdin.readline)).strip() or "stop"
-        if reader is not None:
-            clock.mark(False)
-            reader.cancel()
-    clock.report()
-
-
-def _page_browser(url: str) -> None:
-    """Headless Chromium: ``on`` loads the page (until its first snapshot), ``off`` goes to
-    about:blank (the page's websocket closes)."""
-    import tempfile
-
-    from playwright.sync_api import sync_playwright
-
-    chromium = os.environ.get("HAPTICNET_CHROMIUM") or shutil.which("chromium")
-    if chromium is None:
-        raise SystemExit("no chromium: apt-get install chromium (or set HAPTICNET_CHROMIUM)")
-    clock = _PageClock()
-    with tempfile.TemporaryDirectory() as profile, sync_playwright() as pw:
-        browser = pw.chromium.launch_persistent_context(
-            profile, executable_path=chromium, args=CHROMIUM_ARGS, headless=True,
-            viewport={"width": 1400, "height": 1200},
-        )  # fmt: skip
-        page = browser.new_page()
-        command, loaded = "on", False
-        while command != "stop":
-            if command == "on" and not loaded:
-                clock.mark(None)  # loading is counted in neither
-                page.goto(url)
-                page.wait_for_function("window.hapticView && window.hapticView.received > 0")
-                keep_tree_on_own_cpus()
-                loaded = True
-                clock.received -= page.evaluate("window.hapticView.received")  # not counted
-                clock.mark(True)
-                print("connected", flush=True)
-            elif command == "off" and loaded:
-                clock.received += page.evaluate("window.hapticView.received")
-                clock.mark(None)
-                page.goto("about:blank")
-                clock.mark(False)
-                loaded = False
-                print("off", flush=True)
-            command = sys.stdin.readline().strip() or "stop"
-        if loaded:
-            clock.received += page.evaluate("window.hapticView.received")
-            clock.mark(False)
-        browser.close()
-    clock.report()
-
-
-def _items(text: str) -> list[str]:
-    return [item.strip() for item in text.split(",") if item.strip()]
+            measured.append(row)
+    return measured
 
 
 def run(args: argparse.Namespace) -> int:
-    transports, drivers, devices = _items(args.transport), _items(args.driver), _items(args.device)
-    page = getattr(args, "page", "none")
-    split = getattr(args, "split", False)
+    transports, drivers, devices = items(args.transport), items(args.driver), items(args.device)
+    page, split = args.page, args.split
     if split:
         if page != "none":
             raise ConfigurationError(
@@ -858,16 +333,9 @@ def run(args: argparse.Namespace) -> int:
         check_split(args.rx_bytes, args.tx_bytes)  # before anything is started
     per_row = args.repeat * (2 + (3 if split else 0))
     total = len(transports) * len(drivers) * len(devices) * (1 if page != "none" else per_row)
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
     # on stderr, refreshed twice a second: it shares the host's CPU with what it measures
     console = Console(stderr=True)
-    with Progress(*columns, console=console, transient=True, refresh_per_second=2) as progress:
+    with progress_bar(console, transient=True, refresh_per_second=2) as progress:
         task = progress.add_task("loop", total=total)
         started = [False]
 
@@ -878,35 +346,20 @@ def run(args: argparse.Namespace) -> int:
             progress.update(task, description=what)
 
         if page != "none":
-            rows = []
-            with host_placed(args.cpus):
-                for device in devices:
-                    for transport in transports:
-                        for driver in drivers:
-                            rows.append(
-                                measure_page_row(
-                                    device, transport, driver, args.rx_bytes, args.tx_bytes,
-                                    args.duration, args.repeat, args.cpus, page, step,
-                                    args.page_priority,
-                                )
-                            )  # fmt: skip
+            measured = measure_pages(
+                transports, drivers, args.rx_bytes, args.tx_bytes, args.duration,
+                devices=devices, pairs=args.repeat, placement=args.cpus, page=page, step=step,
+                page_priority=args.page_priority,
+            )  # fmt: skip
         else:
-            rows = measure(
-                transports,
-                drivers,
-                args.rx_bytes,
-                args.tx_bytes,
-                args.duration,
-                devices=devices,
-                repeat=args.repeat,
-                placement=args.cpus,
-                step=step,
-                split=split,
-            )
+            measured = measure(
+                transports, drivers, args.rx_bytes, args.tx_bytes, args.duration,
+                devices=devices, repeat=args.repeat, placement=args.cpus, step=step, split=split,
+            )  # fmt: skip
     if args.json:
-        print(json.dumps(rows, indent=2))
+        print(json.dumps(measured, indent=2))
         return 0
-    (print_report if page == "none" else print_page_report)(rows, args)
+    (print_report if page == "none" else print_page_report)(measured, args)
     return 0
 
 
@@ -965,13 +418,3 @@ def print_report(rows: list[dict], args: argparse.Namespace) -> None:
         "against a box that answers at once; box alone: the emulator against a client that "
         "sends at once."
     )
-
-
-if __name__ == "__main__" and sys.argv[1:2] == ["--page-process"]:
-    # the page of ``--page``: python -m bench.loop --page-process browser|client URL PRIORITY
-    kind, page_url = sys.argv[2], sys.argv[3]
-    lower_priority(sys.argv[4] if len(sys.argv) > 4 else "normal")
-    if kind == "client":
-        asyncio.run(_page_client(page_url))
-    else:
-        _page_browser(page_url)

@@ -44,8 +44,13 @@ import threading
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from bench.timing import positive_float, positive_int, report_console
-from host.drivers import DRIVERS
+from bench.options import (
+    add_driver_argument,
+    add_duration_argument,
+    add_json_argument,
+    add_repeat_argument,
+)
+from bench.timing import report_console
 from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError, HapticError
 
@@ -424,29 +429,19 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help="loss levels in %% of each direction's datagrams (default 0,1,5); the lossless "
         "rate is measured anyway, before and after each lossy level",
     )
-    parser.add_argument(
-        "--duration",
-        type=positive_float,
-        default=3.0,
-        metavar="S",
-        help="seconds per loss level (default %(default)g)",
-    )
-    parser.add_argument(
-        "--driver",
-        choices=DRIVERS,
-        default="asyncio",
+    add_duration_argument(parser, 3.0, "seconds per loss level")
+    add_driver_argument(
+        parser,
         help="the host's driver (default %(default)s); with busy-poll the box spins on its UDP "
         "socket too (its --busy-poll)",
     )
-    parser.add_argument(
-        "--repeat",
-        type=positive_int,
-        default=3,
-        metavar="N",
-        help="runs of each lossy level, each between two lossless runs (default %(default)s); "
+    add_repeat_argument(
+        parser,
+        3,
+        "runs of each lossy level, each between two lossless runs (default %(default)s); "
         "the row gives the median ratio and its spread",
     )
-    parser.add_argument("--json", action="store_true", help="print the result as JSON")
+    add_json_argument(parser, "result")
 
 
 def run_level(pair: NetnsPair, loss_pct: float, duration_s: float, driver: str = "asyncio") -> dict:

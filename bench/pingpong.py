@@ -24,10 +24,12 @@ import sys
 import time
 from dataclasses import dataclass
 
-from bench.timing import Placement, host_placed, pin, positive_int
+from bench.options import positive_int
+from bench.placement import Placement, host_placed, pin
 from protocol.errors import HapticError
 from protocol.framing import FrameReassembler
 from runtime.aio import run as run_async
+from runtime.options import TRANSPORTS
 
 
 @dataclass(frozen=True, slots=True)
@@ -117,6 +119,7 @@ class EchoServer:
             except HapticError:
                 self.close()
                 raise
+        assert self.proc.stdout is not None  # stdout=PIPE
         line = self.proc.stdout.readline()
         if not line.startswith("listening "):
             self.close()
@@ -268,6 +271,7 @@ def ping_event_loop(
         def protocol():
             return _PingProtocol(transport, request, rx_bytes)
 
+        conn: asyncio.BaseTransport
         if transport == "udp":
             conn, proto = await loop.create_datagram_endpoint(
                 protocol, remote_addr=("127.0.0.1", port)
@@ -328,7 +332,7 @@ def main(argv: list[str] | None = None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.pingpong")
     sub = p.add_subparsers(dest="cmd", required=True)
     s = sub.add_parser("serve")
-    s.add_argument("--transport", choices=("udp", "tcp"), default="udp")
+    s.add_argument("--transport", choices=TRANSPORTS, default="udp")
     s.add_argument("--busy-poll", action="store_true")
     s.add_argument("--event-loop", action="store_true")
     s.add_argument("--request-bytes", type=positive_int, default=16)

@@ -27,7 +27,8 @@ import statistics
 from rich.table import Table
 
 import host
-from bench.timing import comma_choices, positive_float, report_console
+from bench.options import add_json_argument, comma_choices, positive_float
+from bench.timing import report_console
 from host.procedures.goto import goto, velocity_test
 from host.testing import EmulatorProcess
 from runtime.aio import run as run_async
@@ -59,7 +60,7 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         "--tolerances", default="0.005,0.001", metavar="M,M",
         help="goto switch-off thresholds, m (default %(default)s: the report's, and ours)",
     )  # fmt: skip
-    parser.add_argument("--json", action="store_true", help="print the figures as JSON")
+    add_json_argument(parser, "figures")
 
 
 def _tolerances(text: str) -> list[float]:

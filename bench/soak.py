@@ -35,21 +35,23 @@ from pathlib import Path
 from rich.table import Table
 
 import host
-from bench.timing import (
-    Placement,
+from bench.options import (
     add_cpus_argument,
-    host_placed,
-    pin,
+    add_driver_argument,
+    add_duration_argument,
+    add_json_argument,
+    add_packet_sizes,
+    add_transport_argument,
     positive_float,
-    report_console,
 )
+from bench.placement import Placement, host_placed, pin
+from bench.timing import report_console
+from host.rendering.scene import Scene, load_scene
 from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError
 from runtime.aio import run as run_async
-from runtime.options import add_packet_size_arguments
 
-#: bytes the host keeps per cycle (a round trip and a period, float64 each): the fallback
-#: estimate where its arrays cannot be measured
+#: bytes the host keeps per cycle by design (a round trip and a period, float64 each)
 RECORD_BYTES_PER_CYCLE = 16
 #: the longest default warm-up (s); shorter runs warm up for a third of their duration
 DEFAULT_WARMUP_S = 60.0
@@ -57,13 +59,7 @@ KIB = 1024.0
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
-    parser.add_argument(
-        "--duration",
-        type=positive_float,
-        default=600.0,
-        metavar="S",
-        help="seconds of loop (default %(default)g)",
-    )
+    add_duration_argument(parser, 600.0, "seconds of loop")
     parser.add_argument(
         "--sample-every",
         type=positive_float,
@@ -79,20 +75,13 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         help=f"seconds left out of the slopes (default {DEFAULT_WARMUP_S:g}, or a third of "
         "a shorter duration)",
     )
-    parser.add_argument(
-        "--transport", choices=("udp", "tcp"), default="udp", help="udp (default) or tcp"
-    )
-    parser.add_argument(
-        "--driver",
-        choices=("asyncio", "busy-poll"),
-        default="asyncio",
-        help="the host's driver (default asyncio; busy-poll spins the emulator's UDP too)",
+    add_transport_argument(parser)
+    add_driver_argument(
+        parser, help="the host's driver (default asyncio; busy-poll spins the emulator's UDP too)"
     )
     add_cpus_argument(parser)
-    add_packet_size_arguments(
-        parser, rx_help="sample size the box sends", tx_help="command size the host sends"
-    )
-    parser.add_argument("--json", action="store_true", help="print the report as JSON")
+    add_packet_sizes(parser)
+    add_json_argument(parser, "report")
 
 
 # ---- memory -------------------------------------------------------------------------------
@@ -118,15 +107,12 @@ def rss_kib(pid: int | str = "self") -> float | None:
     return None
 
 
-def record_bytes(dev: host.HapticDevice, cycles: int) -> int:
+def record_bytes(dev: host.HapticDevice) -> int:
     """What the host holds for its per-cycle record now: the allocations of its per-cycle
-    arrays where they can be read, else the estimate of ``RECORD_BYTES_PER_CYCLE``."""
-    stats = getattr(getattr(dev, "_core", None), "stats", None)
-    rtts, periods, errors = (getattr(stats, n, None) for n in ("_rtts", "_periods", "_errors"))
-    if rtts is None or periods is None:
-        return RECORD_BYTES_PER_CYCLE * cycles
-    # a fixed-rate run also keeps every period error (not this one: it runs free)
-    return sum(sys.getsizeof(a) for a in (rtts, periods, errors) if a is not None)
+    arrays (the link core's ``LinkStats``: round trips, periods, and the period errors a
+    fixed-rate run keeps, none in this one, which runs free)."""
+    stats = dev.link_stats
+    return 0 if stats is None else stats.held_bytes
 
 
 def slope_per_minute(points: list[tuple[float, float]]) -> float | None:
@@ -149,11 +135,11 @@ class CountingScene:
     """A scene that renders ``scene`` and counts the samples that reach it; its effects are
     the stability guard's to judge, as the scene's own."""
 
-    def __init__(self, scene) -> None:
+    def __init__(self, scene: Scene) -> None:
         self.inner = scene
         self.name = scene.name
         self.dim = scene.dim
-        self.effects = getattr(scene, "effects", None)
+        self.effects = scene.effects
         self.calls = 0
         self._force = scene.force
 
@@ -197,7 +183,7 @@ def _mib(kib: float | None) -> str:
 def _sample(dev, box_pid: int, t0: float) -> dict:
     snap = dev.snapshot()
     traced, peak = tracemalloc.get_traced_memory()
-    record = record_bytes(dev, snap.cycles)
+    record = record_bytes(dev)
     sample = {
         "t_s": time.perf_counter() - t0,
         "cycles": snap.cycles,
@@ -226,11 +212,11 @@ async def _soak(emu: EmulatorProcess, args, samples: list[dict], progress: _Prog
         tx_bytes=args.tx_bytes,
         connect_timeout_s=2.0,
     ) as dev:
-        dim = getattr(dev.model, "position_dim", None) or dev.model.task_dim
-        scene = CountingScene(host.as_scene("wall", dim))
+        scene = CountingScene(load_scene("wall", dev.model.scene_dim))
         t0 = time.perf_counter()
 
         async def sampler() -> None:
+            assert emu.proc is not None  # the with block started it
             due = t0
             while True:
                 samples.append(_sample(dev, emu.proc.pid, t0))
@@ -273,6 +259,7 @@ def soak(args: argparse.Namespace) -> dict:
     try:
         with host_placed(placement), EmulatorProcess(emulator_args) as emu:
             if placement is not None:
+                assert emu.proc is not None  # the with block started it
                 pin(emu.proc.pid, placement.box)
             result, status, rendered = run_async(_soak(emu, args, samples, progress))
     finally:

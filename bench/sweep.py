@@ -36,19 +36,18 @@ import sys
 from pathlib import Path
 
 from rich.console import Console
-from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
 from rich.table import Table
 
 from bench.loop import run_wall
-from bench.timing import (
-    Placement,
+from bench.options import (
     add_cpus_argument,
-    comma_choices,
-    host_placed,
-    pin,
-    positive_float,
-    positive_int,
+    add_driver_argument,
+    add_duration_argument,
+    add_repeat_argument,
+    add_transport_argument,
 )
+from bench.placement import Placement, host_placed, pin
+from bench.timing import progress_bar
 from das_emulator.profiles import (
     PROFILES,
     TABLE2_TCP_WINXP_HZ,
@@ -56,7 +55,6 @@ from das_emulator.profiles import (
     TABLE3_UDP_WINXP_HZ,
     fit_period_line,
 )
-from host.drivers import DRIVERS
 from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError, HapticError
 from protocol.layouts import CONTROL_SIZES, SAMPLE_SIZES
@@ -146,34 +144,21 @@ def parse_sizes(text: str, transport: str) -> list[tuple[int, int]]:
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument(
-        "--transport",
-        type=comma_choices(*PAPER_RATES),
-        default="udp,tcp",
-        help="udp, tcp or udp,tcp (default)",
-    )
+    add_transport_argument(p, several=True)
     p.add_argument(
         "--sizes",
         default="paper",
         help="paper (Table 3 over UDP, Table 2 over TCP; default) or RX:TX,...",
     )
-    p.add_argument(
-        "--repeat",
+    add_repeat_argument(
+        p,
+        3,
+        "trials per row, each followed by its run without a profile (the SPBS paper: 10 "
+        "trials; default %(default)s)",
         "--trials",
         dest="trials",
-        type=positive_int,
-        default=3,
-        metavar="N",
-        help="trials per row, each followed by its run without a profile (the SPBS paper: 10 "
-        "trials; default %(default)s)",
     )
-    p.add_argument(
-        "--duration",
-        type=positive_float,
-        default=1.0,
-        metavar="S",
-        help="seconds per run (the SPBS paper: 60; default %(default)g)",
-    )
+    add_duration_argument(p, 1.0, "seconds per run (the SPBS paper: 60; default %(default)g)")
     p.add_argument(
         "--profile",
         default="netburner-2010",
@@ -181,9 +166,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="the emulator's timing profile (default %(default)s; none: only the runs without "
         "a profile, nothing to check)",
     )
-    p.add_argument(
-        "--driver", default="asyncio", choices=DRIVERS, help="the host's driver (default asyncio)"
-    )
+    add_driver_argument(p)
     p.add_argument("--json", type=Path, default=None, metavar="FILE", help="write JSON")
     p.add_argument("--csv", type=Path, default=None, metavar="FILE", help="write rows as CSV")
     p.add_argument(
@@ -258,6 +241,7 @@ def _trial(transport: str, rx: int, tx: int, profile: str, args) -> dict:
     placement: Placement | None = args.cpus
     with EmulatorProcess(_emulator_args(profile)) as emu:
         if placement is not None:
+            assert emu.proc is not None  # the with block started it
             pin(emu.proc.pid, placement.box)
         r = run_wall(emu, transport, args.driver, rx, tx, args.duration)
     if not r.ok or r.rate_hz <= 0:
@@ -339,15 +323,8 @@ def sweep(args, console: Console) -> list[dict]:
     plan = [(t, rx, tx) for t in transports for rx, tx in parse_sizes(args.sizes, t)]
     runs = sum(args.trials * (2 if profile.model(t) is not None else 1) for t, _, _ in plan)
     rows = []
-    columns = (
-        TextColumn("{task.description}"),
-        BarColumn(),
-        TextColumn("{task.completed}/{task.total}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-    )
     placement: Placement | None = args.cpus
-    with host_placed(placement), Progress(*columns, console=console) as progress:
+    with host_placed(placement), progress_bar(console) as progress:
         task = progress.add_task("sweep", total=runs)
         for transport, rx, tx in plan:
             profiled = profile.model(transport) is not None

@@ -34,10 +34,12 @@ import math
 import tempfile
 from dataclasses import asdict, dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
 import host
+from bench.options import add_repeat_argument
 from bench.timing import report_console
 from host.testing import EmulatorProcess
 from runtime.recording import read_recording
@@ -146,6 +148,7 @@ def analyse(columns, architecture: str, task: str, rate_hz: float, mode: str) ->
     rows = []
     for phase, mask in phases(columns).items():
         e = errors(columns, mask)
+        measured: dict[str, Any] = {k: round(v, 4) for k, v in e.items()}
         rows.append(
             Row(
                 architecture=architecture,
@@ -154,7 +157,7 @@ def analyse(columns, architecture: str, task: str, rate_hz: float, mode: str) ->
                 rate_hz=round(rate_hz, 1),
                 rate_mode=mode,
                 samples=int(mask.sum()),
-                **{k: round(v, 4) for k, v in e.items()},
+                **measured,
             )
         )
     return rows
@@ -197,6 +200,7 @@ def run_task(architecture: str, task: str, workdir: Path, progress=None):
         if progress is not None:
             progress(f"{architecture} {task}: {result.overruns} overruns at 500 Hz, "
                      "running free")  # fmt: skip
+    assert result is not None  # the loop ran at least once
     mode = f"fixed {PAPER_RATE_HZ:g} Hz" if result.rate_set_hz else "free-running"
     _, columns = read_recording(record)
     rows = analyse(columns, architecture, task, result.rate_hz, mode)
@@ -298,9 +302,11 @@ def perceived_mass(workdir: Path, progress=None) -> list[dict]:
     step, the acceleration fitted to the recorded motion, and the perceived inertia
     step / acceleration beside the target."""
     from devices import load_device
+    from devices.twin_pantograph import TwinPantograph
     from runtime.aio import run as run_async
 
     twin = load_device("twin_pantograph")
+    assert isinstance(twin, TwinPantograph)
     own = twin.task_inertia(twin.home())
     out = []
     for axis, index, column in (("y", 1, "tip_y"), ("alpha", 2, "tip_rz")):
@@ -388,12 +394,10 @@ def add_arguments(parser: argparse.ArgumentParser) -> None:
         metavar="LIST",
         help=f"comma-separated, of {', '.join(TASKS)} (default %(default)s)",
     )
-    parser.add_argument(
-        "--repeat",
-        type=int,
-        default=1,
-        metavar="N",
-        help="run every architecture and task N times, interleaved; the rows give the "
+    add_repeat_argument(
+        parser,
+        1,
+        "run every architecture and task N times, interleaved; the rows give the "
         "median and the spread (default %(default)s)",
     )
     parser.add_argument("--json", type=Path, default=None, metavar="FILE", help="write the rows")

@@ -21,14 +21,13 @@ names the key (``devices.params_common``).
 
 from __future__ import annotations
 
-import importlib
-import importlib.metadata
 import tomllib
 from pathlib import Path
-from typing import Any
+from typing import Any, Protocol, runtime_checkable
 
 from devices.base import DeviceError, DeviceModel, UnknownDeviceError
 from devices.params_common import shown
+from runtime.plugins import Registry
 
 PARAMS_DIR = Path(__file__).with_name("params")
 #: the entry-point group of device families added by installed packages
@@ -46,8 +45,33 @@ FAMILIES: dict[str, str] = {
 
 DEFAULT_DEVICE = "spbs"
 
-#: families registered at run time or loaded from entry points: name -> class
-_registered: dict[str, type] = {}
+
+@runtime_checkable
+class DeviceFamily(Protocol):
+    """What a device family is: a class whose ``from_params(params)`` builds its model."""
+
+    __name__: str
+
+    def from_params(self, params: dict[str, Any]) -> DeviceModel: ...
+
+
+def _family_problem(cls: object) -> str | None:
+    if isinstance(cls, DeviceFamily) and callable(cls.from_params):
+        return None
+    return f"{cls!r} has no from_params(params) to build a model with"
+
+
+#: every device family: shipped, registered, and those of the ``hapticnet.devices`` entry points
+REGISTRY: Registry[DeviceFamily] = Registry(
+    "device family",
+    builtins=FAMILIES,
+    group=ENTRY_POINT_GROUP,
+    check=_family_problem,
+    error=DeviceError,
+    unknown="unknown device family {name!r}; known families: {known} (a new one is registered "
+    f"with devices.register_family or the {ENTRY_POINT_GROUP} entry-point group)",
+    taken="device family {name!r} is already known; pass replace=True to replace it",
+)
 
 
 def available_devices() -> list[str]:
@@ -58,77 +82,24 @@ def available_devices() -> list[str]:
 # ---- families -----------------------------------------------------------------------------
 
 
-def register_family(name: str, cls: type, *, replace: bool = False) -> None:
+def register_family(name: str, cls: DeviceFamily, *, replace: bool = False) -> None:
     """Make ``cls`` the class of device family ``name``: a parameter file with
     ``family = "name"`` is then built by ``cls.from_params(params)``, which returns a
     ``DeviceModel``. Registering a name that is taken (a shipped family included) raises
     DeviceError unless ``replace`` is true; registering the same class again is a no-op."""
-    if not isinstance(name, str) or not name.strip() or name != name.strip():
-        raise DeviceError(f"a device family name must be a non-empty word, got {name!r}")
-    if not callable(getattr(cls, "from_params", None)):
-        raise DeviceError(
-            f"device family {name!r}: {cls!r} has no from_params(params) to build a model with"
-        )
-    current = _registered.get(name)
-    if current is cls:
-        return
-    if not replace and (current is not None or name in FAMILIES):
-        raise DeviceError(
-            f"device family {name!r} is already known; pass replace=True to replace it"
-        )
-    _registered[name] = cls
+    REGISTRY.register(name, cls, replace=replace)
 
 
 def known_families() -> list[str]:
     """Every family name a parameter file may give: shipped, registered, and those of the
     ``hapticnet.devices`` entry points (not loaded by this)."""
-    names = set(FAMILIES) | set(_registered)
-    names.update(ep.name for ep in _family_entry_points())
-    return sorted(names)
+    return sorted(REGISTRY.names())
 
 
-def family_class(name: str) -> type:
+def family_class(name: str) -> DeviceFamily:
     """The class of device family ``name``: registered, shipped, or loaded from its entry
     point (then registered). DeviceError, listing the known families, if there is none."""
-    if name in _registered:
-        return _registered[name]
-    if name in FAMILIES:
-        module_name, class_name = FAMILIES[name].split(":")
-        return getattr(importlib.import_module(module_name), class_name)
-    for ep in _family_entry_points():
-        if ep.name == name:
-            cls = _load_entry_point(ep)
-            register_family(name, cls, replace=True)
-            return cls
-    raise DeviceError(
-        f"unknown device family {name!r}; known families: {', '.join(known_families())} "
-        f"(a new one is registered with devices.register_family or the {ENTRY_POINT_GROUP} "
-        "entry-point group)"
-    )
-
-
-def _family_entry_points() -> list[importlib.metadata.EntryPoint]:
-    # looked up through the module each time, so that tests can replace entry_points
-    return list(importlib.metadata.entry_points(group=ENTRY_POINT_GROUP))
-
-
-def _load_entry_point(ep: importlib.metadata.EntryPoint) -> type:
-    dist = getattr(ep, "dist", None)
-    origin = f" of package {dist.name}" if dist is not None and getattr(dist, "name", None) else ""
-    where = f"entry point {ep.name} = {ep.value!r}{origin} (group {ENTRY_POINT_GROUP})"
-    try:
-        cls = ep.load()
-    except Exception as exc:  # anything a third-party import may raise: a broken install
-        first_line = (str(exc).strip().splitlines() or [""])[0]
-        raise DeviceError(
-            f"device family {ep.name!r}: {where} cannot be loaded: "
-            f"{type(exc).__name__}: {first_line}"
-        ) from None
-    if not callable(getattr(cls, "from_params", None)):
-        raise DeviceError(
-            f"device family {ep.name!r}: {where} gives {cls!r}, which has no from_params(params)"
-        )
-    return cls
+    return REGISTRY.get(name)
 
 
 # ---- parameter files ----------------------------------------------------------------------

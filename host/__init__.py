@@ -19,7 +19,7 @@ from importlib import metadata as _metadata
 
 from devices import DeviceModel, load_device
 from devices import register_family as register_device_family
-from host.drivers import Driver, available_drivers, register_driver
+from host.drivers import Driver, DriverSpec, available_drivers, register_driver
 from host.options import LinkOptions, OptionError
 from host.rendering import Effect, Scene, as_scene, load_scene, register_effect
 from host.results import DeviceState, Outcome, RunResult
@@ -37,6 +37,7 @@ __all__ = [
     "DeviceModel",
     "DeviceState",
     "Driver",
+    "DriverSpec",
     "Effect",
     "HapticDevice",
     "HapticError",

@@ -7,7 +7,9 @@ dashboard, everything for the final report)."""
 
 from __future__ import annotations
 
+import sys
 from array import array
+from collections.abc import Sequence
 
 import numpy as np
 
@@ -20,7 +22,9 @@ LIVE_WINDOW = 4096
 _QUANTILES = (0.5, 0.99, 0.999)
 
 
-def percentiles_us(values_s, *, absolute: bool = False) -> Percentiles:
+def percentiles_us(
+    values_s: array[float] | np.ndarray | Sequence[float], *, absolute: bool = False
+) -> Percentiles:
     """p50 / p99 / p99.9 / max of durations in seconds (of their absolute values with
     ``absolute``), reported in microseconds. The percentiles interpolate linearly between
     ranks (numpy's default method) from one ``np.partition``, a quarter of the cost of
@@ -84,6 +88,11 @@ class LinkStats:
         self.last_s = now
         self._rtts.append(rtt_s)
         self.cycles += 1
+
+    @property
+    def held_bytes(self) -> int:
+        """What the per-cycle arrays (round trips, periods, period errors) hold now, bytes."""
+        return sum(sys.getsizeof(a) for a in (self._rtts, self._periods, self._errors))
 
     def on_period_error(self, error_s: float) -> None:
         """A command of a fixed-rate run left ``error_s`` later than its set period after the

@@ -14,17 +14,9 @@ from pathlib import Path
 import pytest
 
 import bench.__main__ as bench_main
-from bench.timing import (
-    Placement,
-    can_pin,
-    comma_choices,
-    cpu_placement,
-    default_placement,
-    known_device,
-    paired_ratios,
-    positive_float,
-    positive_int,
-)
+from bench.options import comma_choices, cpu_placement, known_device, positive_float, positive_int
+from bench.placement import Placement, can_pin, default_placement
+from bench.timing import paired_ratios
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -210,7 +202,7 @@ def test_a_page_started_below_the_loop_cannot_raise_its_priority_again():
     priority it inherits, even as root (Chromium raises its threads where it may)."""
     child = (
         "import os, subprocess, sys\n"
-        "from bench.loop import lower_priority\n"
+        "from bench.placement import lower_priority\n"
         "lower_priority('nice')\n"
         "r = subprocess.run([sys.executable, '-c', 'import os; os.setpriority(os.PRIO_PROCESS,"
         " 0, -8)'], capture_output=True, text=True)\n"

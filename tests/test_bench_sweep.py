@@ -15,8 +15,8 @@ import sys
 import pytest
 
 from bench.pingpong import EchoServer
+from bench.placement import Placement, can_pin, default_placement, host_placed
 from bench.sweep import JSON_KEYS, SweepError, parse_sizes
-from bench.timing import Placement, can_pin, default_placement, host_placed
 from das_emulator.profiles import PROFILES
 
 pytestmark = pytest.mark.integration

@@ -15,7 +15,7 @@ import threading
 import pytest
 
 import host
-from bench.loop import drop_priority_raising
+from bench.placement import drop_priority_raising
 from host.testing import EmulatorProcess
 from runtime.aio import run as run_async
 from runtime.realtime import (

@@ -21,7 +21,7 @@ sync_api = pytest.importorskip(
 
 # headless, offline, no GPU (WebGL through SwiftShader where it has it; the page falls back
 # to its 2-D view without it): the browser ``bench loop --page browser`` measures
-from bench.loop import CHROMIUM_ARGS  # noqa: E402
+from bench.page import CHROMIUM_ARGS  # noqa: E402
 from tests.test_web_server import WebDemo, armed, get_json, wait_for  # noqa: E402
 
 pytestmark = pytest.mark.integration

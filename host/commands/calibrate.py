@@ -11,22 +11,12 @@ it (exit 130, nothing written). Exit 1 when the edges were not all traced within
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-import tomllib
-from pathlib import Path
+from typing import cast
 
-import host
-from devices import available_devices
 from host.cli import CliError
-from host.commands.common import (
-    add_das_arguments,
-    mgmt_port,
-    parse_das,
-    secret_from_args,
-    timeout_s,
-)
+from host.commands import common
 from host.dashboard import Dashboard, Frame
 from host.procedures.calibration import (
     DEFAULT_MAX_TIME_S,
@@ -38,23 +28,18 @@ from host.procedures.calibration import (
     calibrate_edges,
     check_calibratable,
 )
-from host.procedures.device_file import with_offset_counts
-from runtime.aio import run as run_async
+from host.procedures.device_file import write_device_file
 from runtime.exits import EXIT_FAILED, EXIT_INTERRUPTED
 
 HELP = "calibrate a pantograph's encoder zeros by tracing the edges of its workspace"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_das_arguments(p)
-    p.add_argument(
-        "--device",
-        default="pantograph",
-        help=f"device model: {', '.join(available_devices())}, or a .toml file; only a "
-        "five-bar with a mechanically limited rectangle (pantograph) calibrates this way "
-        "(default %(default)s)",
+    common.add_procedure_arguments(
+        p,
+        device="pantograph",
+        which="a five-bar with a mechanically limited rectangle (pantograph) calibrates this way",
     )
-    p.add_argument("--transport", choices=("udp", "tcp"), default="udp", help="real-time transport")
     p.add_argument(
         "--laps",
         type=int,
@@ -78,18 +63,10 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         metavar="HZ",
         help="samples a second, at most (default %(default)g)",
     )
-    p.add_argument(
-        "--write",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="write a copy of the device file with the offsets found (offset_counts) to FILE",
-    )
-    p.add_argument("--force", action="store_true", help="overwrite the --write file if it exists")
-    p.add_argument(
-        "--json",
-        action="store_true",
-        help="print one JSON object with the result (implies --no-dashboard)",
+    common.add_result_arguments(
+        p,
+        write_help="write a copy of the device file with the offsets found (offset_counts) to FILE",
+        json_help="print one JSON object with the result (implies --no-dashboard)",
     )
     p.add_argument(
         "--no-dashboard",
@@ -162,7 +139,9 @@ class CalibrationConsole(Dashboard):
 
     def get_renderable(self) -> Frame:
         try:
-            return render_progress(self._get_snapshot(), self.max_time_s)
+            # the callable given is get_progress: it returns a CollectorProgress
+            progress = cast("CollectorProgress | None", self._get_snapshot())
+            return render_progress(progress, self.max_time_s)
         except Exception as exc:  # the display must never take the procedure down
             frame = Frame()
             frame.append(f"console: cannot show the progress: {exc!r}")
@@ -202,31 +181,16 @@ def _print_result(cal: EdgeCalibration) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    parse_das(args.das)
     if not (isinstance(args.laps, int) and args.laps >= 1):
         raise CliError("--laps must be a whole number >= 1")
     if not (math.isfinite(args.max_time) and args.max_time > 0):
         raise CliError("--max-time must be a positive number of seconds")
     if not (math.isfinite(args.rate) and args.rate > 0):
         raise CliError("--rate must be a positive number of samples a second")
-    dev = host.connect(
-        args.das,
-        device=args.device,
-        transport=args.transport,
-        mgmt_port=mgmt_port(args),
-        connect_timeout_s=timeout_s(args),
-        secret=secret_from_args(args),
-    )
+    dev = common.procedure_device(args)
     model = dev.model
     check_calibratable(model)  # before any connection: exit 2 for a device without edges
-    source_text = None
-    if args.write is not None:
-        if args.write.exists() and not args.force:
-            raise CliError(f"{args.write} exists: give --force to overwrite it")
-        source = Path(model.source)
-        if not source.is_file():
-            raise CliError(f"--write needs the device's parameter file; {model.source} is none")
-        source_text = source.read_text(encoding="utf-8")
+    common.check_write(args, model)
     quiet = args.json
     dashboard = not (args.json or args.no_dashboard) and sys.stdout.isatty()
     latest: list[CollectorProgress | None] = [None]
@@ -256,10 +220,8 @@ def run(args: argparse.Namespace) -> int:
             with CalibrationConsole(lambda: latest[0], args.max_time):
                 return await work
 
-    try:
-        cal = run_async(go())
-    except CalibrationInterrupted as exc:
-        print(str(exc), file=sys.stderr)
+    cal = common.run_procedure(go(), CalibrationInterrupted)
+    if cal is None:
         return EXIT_INTERRUPTED
     written = None
     if args.write is not None and cal.complete:
@@ -267,25 +229,16 @@ def run(args: argparse.Namespace) -> int:
             f"edge calibration (python -m host calibrate): "
             f"+/-{cal.sigma_counts[0]:.1f}, +/-{cal.sigma_counts[1]:.1f} counts"
         )
-        text = with_offset_counts(source_text, cal.offset_counts, note)
-        if "name" not in tomllib.loads(text):  # the same device: the name its box reports
-            name = str(model.params.get("name", Path(model.source).stem))
-            text = f"name = {json.dumps(name)}   # the device as its box reports it\n" + text
-        try:
-            args.write.write_text(text, encoding="utf-8")
-        except OSError as exc:
-            raise CliError(f"cannot write {args.write}: {exc.strerror or exc}") from None
-        written = args.write
-    if args.json:
-        out = cal.as_dict()
-        out["written"] = None if written is None else str(written)
-        print(json.dumps(out, indent=2))
-    else:
+        written = write_device_file(
+            model.source, cal.offset_counts, args.write, note=note, overwrite=args.force
+        )
+
+    def print_text() -> None:
         _print_result(cal)
         for w in cal.warnings:
             print(f"warning: {w}", file=sys.stderr)
-        if written is not None:
-            print(f"wrote {written} (use --device {written})")
+
+    common.print_result(args, cal.as_dict(), written, print_text)
     if not cal.complete:
         print(
             "calibration incomplete: not every edge was traced within "

@@ -1,15 +1,29 @@
-"""Options shared by the host commands that talk to a box."""
+"""Options shared by the host commands that talk to a box, and the command-line block of the
+procedures (``calibrate``, ``home``): their options, the device they run on, the ``--write``
+check, and how the result is printed."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import math
+import sys
+from collections.abc import Callable, Coroutine
+from pathlib import Path
+from typing import Any, TypeVar
 
+import host
+from devices import available_devices
+from devices.base import DeviceModel
 from host.cli import CliError
-from host.device import check_port
+from host.device import HapticDevice, check_port
 from host.device import parse_das as _parse_das
 from protocol.errors import ConfigurationError
+from runtime.aio import run as run_async
+from runtime.options import TRANSPORTS
 from runtime.secrets import read_secret_file
+
+T = TypeVar("T")
 
 DEFAULT_DAS = "127.0.0.1:5005"
 
@@ -33,12 +47,12 @@ def timeout_s(args: argparse.Namespace) -> float:
     """``--timeout``, a positive finite number of seconds."""
     if not (math.isfinite(args.timeout) and args.timeout > 0):
         raise CliError(f"--timeout must be a positive number of seconds, got {args.timeout:g}")
-    return args.timeout
+    return float(args.timeout)
 
 
 def secret_from_args(args: argparse.Namespace) -> bytes | None:
-    """The secret of ``--secret-file``, or None without it."""
-    path = getattr(args, "secret_file", None)
+    """The secret of ``--secret-file`` (``add_secret_argument``), or None without it."""
+    path = args.secret_file
     return None if path is None else read_secret_file(path)
 
 
@@ -74,3 +88,85 @@ def add_das_arguments(parser: argparse.ArgumentParser) -> None:
         help="seconds to wait for the box to answer when connecting (default %(default)g)",
     )
     add_secret_argument(parser)
+
+
+# ---- the procedures' block (calibrate, home) ------------------------------------------------
+
+
+def add_procedure_arguments(p: argparse.ArgumentParser, *, device: str, which: str) -> None:
+    """The box's options, ``--device`` (``device`` by default; ``which``: the devices the
+    procedure is for) and ``--transport``."""
+    add_das_arguments(p)
+    p.add_argument(
+        "--device",
+        default=device,
+        help=f"device model: {', '.join(available_devices())}, or a .toml file; only {which} "
+        "(default %(default)s)",
+    )
+    p.add_argument("--transport", choices=TRANSPORTS, default="udp", help="real-time transport")
+
+
+def add_result_arguments(
+    p: argparse.ArgumentParser,
+    *,
+    write_help: str,
+    json_help: str = "print one JSON object with the result",
+) -> None:
+    """``--write FILE`` (a copy of the device file with what was found), ``--force`` and
+    ``--json``."""
+    p.add_argument("--write", type=Path, default=None, metavar="FILE", help=write_help)
+    p.add_argument("--force", action="store_true", help="overwrite the --write file if it exists")
+    p.add_argument("--json", action="store_true", help=json_help)
+
+
+def procedure_device(args: argparse.Namespace, **options: Any) -> HapticDevice:
+    """The device the procedure's arguments name (not opened yet), with ``options`` of
+    ``host.connect`` of the procedure's own."""
+    parse_das(args.das)
+    return host.connect(
+        args.das,
+        device=args.device,
+        transport=args.transport,
+        mgmt_port=mgmt_port(args),
+        connect_timeout_s=timeout_s(args),
+        secret=secret_from_args(args),
+        **options,
+    )
+
+
+def check_write(args: argparse.Namespace, model: DeviceModel) -> None:
+    """``--write FILE``, refused before any connection: an existing FILE without
+    ``--force``, or a device without a parameter file to copy."""
+    if args.write is None:
+        return
+    if args.write.exists() and not args.force:
+        raise CliError(f"{args.write} exists: give --force to overwrite it")
+    if not Path(model.source).is_file():
+        raise CliError(f"--write needs the device's parameter file; {model.source} is none")
+
+
+def run_procedure(work: Coroutine[Any, Any, T], interrupted: type[BaseException]) -> T | None:
+    """Run ``work`` to its end; None, its message on stderr, when it was ``interrupted``
+    (Ctrl-C: the caller exits 130)."""
+    try:
+        return run_async(work)
+    except interrupted as exc:
+        print(str(exc), file=sys.stderr)
+        return None
+
+
+def print_result(
+    args: argparse.Namespace,
+    result: dict[str, Any],
+    written: Path | None,
+    print_text: Callable[[], None],
+) -> None:
+    """``result`` as one JSON object with ``written`` (``--json``), or ``print_text()`` and
+    the file written, if any."""
+    if args.json:
+        out = {**result, "written": None if written is None else str(written)}
+        print(json.dumps(out, indent=2))
+        return
+    print_text()
+    if written is not None:
+        print(f"wrote {written} (use --device {written})")

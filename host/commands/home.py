@@ -9,21 +9,11 @@ Ctrl-C stops it (exit 130, nothing written)."""
 from __future__ import annotations
 
 import argparse
-import json
 import math
 import sys
-from pathlib import Path
 
-import host
-from devices import available_devices
 from host.cli import CliError
-from host.commands.common import (
-    add_das_arguments,
-    mgmt_port,
-    parse_das,
-    secret_from_args,
-    timeout_s,
-)
+from host.commands import common
 from host.procedures.homing import (
     DEFAULT_HOLD_S,
     HomingInterrupted,
@@ -32,21 +22,15 @@ from host.procedures.homing import (
     home,
     write_device_file,
 )
-from runtime.aio import run as run_async
 from runtime.exits import EXIT_INTERRUPTED
 
 HELP = "home a device with relative encoders: find its stops, zero in the middle (HIPHAD)"
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
-    add_das_arguments(p)
-    p.add_argument(
-        "--device",
-        default="hiphad",
-        help=f"device model: {', '.join(available_devices())}, or a .toml file; only a "
-        "device with a homing procedure (hiphad) can be homed (default %(default)s)",
+    common.add_procedure_arguments(
+        p, device="hiphad", which="a device with a homing procedure (hiphad) can be homed"
     )
-    p.add_argument("--transport", choices=("udp", "tcp"), default="udp", help="real-time transport")
     p.add_argument(
         "--hold",
         type=float,
@@ -63,16 +47,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
         help="give up when a joint spends more than S seconds in one phase (default: the "
         "device file's [homing] phase_timeout_s)",
     )
-    p.add_argument(
-        "--write",
-        type=Path,
-        default=None,
-        metavar="FILE",
-        help="write a copy of the device's parameter file with the offsets found "
+    common.add_result_arguments(
+        p,
+        write_help="write a copy of the device's parameter file with the offsets found "
         "(offset_counts of each [[joints]] table) to FILE; then use --device FILE",
     )
-    p.add_argument("--force", action="store_true", help="overwrite the --write file if it exists")
-    p.add_argument("--json", action="store_true", help="print one JSON object with the result")
 
 
 def _print_report(report: HomingReport) -> None:
@@ -100,30 +79,20 @@ def _print_report(report: HomingReport) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
-    parse_das(args.das)
     if not (math.isfinite(args.hold) and args.hold >= 0):
         raise CliError("--hold must be a number of seconds >= 0")
     if args.phase_timeout is not None and not (
         math.isfinite(args.phase_timeout) and args.phase_timeout > 0
     ):
         raise CliError("--phase-timeout must be a positive number of seconds")
-    dev = host.connect(
-        args.das,
-        device=args.device,
-        transport=args.transport,
-        mgmt_port=mgmt_port(args),
-        connect_timeout_s=timeout_s(args),
-        secret=secret_from_args(args),
+    dev = common.procedure_device(
+        args,
         gravity_compensation=False,
         rx_bytes=16,  # samples with the box's fault flag: homing starts over after a fault
     )
     model = dev.model
     check_homable(model)  # before any connection: exit 2 for a device that cannot home
-    if args.write is not None:
-        if args.write.exists() and not args.force:
-            raise CliError(f"{args.write} exists: give --force to overwrite it")
-        if not Path(model.source).is_file():
-            raise CliError(f"--write needs the device's parameter file; {model.source} is none")
+    common.check_write(args, model)
 
     def event(t: float, joint: int, phase: str) -> None:
         if not args.json:
@@ -136,22 +105,13 @@ def run(args: argparse.Namespace) -> int:
                 dev, hold_s=args.hold, on_event=event, phase_timeout_s=args.phase_timeout
             )
 
-    try:
-        report = run_async(go())
-    except HomingInterrupted as exc:
-        print(str(exc), file=sys.stderr)
+    report = common.run_procedure(go(), HomingInterrupted)
+    if report is None:
         return EXIT_INTERRUPTED
     written = None
     if args.write is not None:
         written = write_device_file(
             model.source, report.offset_counts, args.write, overwrite=args.force
         )
-    if args.json:
-        out = report.as_dict()
-        out["written"] = None if written is None else str(written)
-        print(json.dumps(out, indent=2))
-    else:
-        _print_report(report)
-        if written is not None:
-            print(f"wrote {written} (use --device {written})")
+    common.print_result(args, report.as_dict(), written, lambda: _print_report(report))
     return 0

@@ -1,9 +1,9 @@
 """Effect types by name: the table a scene file's ``type`` key is looked up in.
 
-The built-in effects are registered here through ``register_effect`` like any user's effect;
-a type name not registered is looked up once in the entry-point group ``hapticnet.effects``
-(entry point name = type name, value = the Effect subclass, e.g. in a package's
-``pyproject.toml``::
+The built-in effects are in the same registry (``runtime.plugins.Registry``) as a user's, and
+checked by the same rules; a type name not registered is looked up once in the entry-point
+group ``hapticnet.effects`` (entry point name = type name, value = the Effect subclass, e.g.
+in a package's ``pyproject.toml``::
 
     [project.entry-points."hapticnet.effects"]
     snap_point = "my_package.effects:SnapPoint"
@@ -69,8 +69,8 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from importlib import metadata
-from types import MappingProxyType
+from collections.abc import Iterator, Mapping
+from typing import cast
 
 from host.rendering.contacts import BoxContact, PlaneWall, SphereContact
 from host.rendering.effect import Effect
@@ -81,41 +81,66 @@ from host.rendering.friction import DryFriction
 from host.rendering.params import unreadable_fields
 from host.rendering.pixel_grid import PixelGrid
 from host.rendering.rough import RoughWall
+from runtime.plugins import Registry
 
 #: the entry-point group searched for type names not registered
 ENTRY_POINT_GROUP = "hapticnet.effects"
 
-_TYPES: dict[str, tuple[type[Effect], type]] = {}
-#: ``type`` name -> (effect class, parameter dataclass); a read-only, live view
-EFFECT_TYPES = MappingProxyType(_TYPES)
 
-
-def _check_class(type_name: str, cls: object) -> type:
-    """The parameter dataclass of ``cls``, after checking ``cls`` can be built by the loader."""
-    what = f"effect type {type_name!r}"
+def _effect_problem(cls: object) -> str | None:
+    """What keeps the loader from building ``cls``, or None."""
     if not isinstance(cls, type) or not issubclass(cls, Effect):
-        raise SceneError(
-            f"{what}: {cls!r} is not a subclass of host.rendering.Effect; "
-            "register the effect's class"
-        )
+        return f"{cls!r} is not a subclass of host.rendering.Effect; register the effect's class"
     if inspect.isabstract(cls):
         missing = ", ".join(sorted(cls.__abstractmethods__))
-        raise SceneError(f"{what}: {cls.__qualname__} does not implement {missing}")
+        return f"{cls.__qualname__} does not implement {missing}"
     dims = cls.dims
     if not (isinstance(dims, tuple) and dims and set(dims) <= {2, 3}):
-        raise SceneError(f"{what}: {cls.__qualname__}.dims must be (2,), (3,) or (2, 3)")
+        return f"{cls.__qualname__}.dims must be (2,), (3,) or (2, 3)"
     params = cls.params_type
     if not (isinstance(params, type) and dataclasses.is_dataclass(params)):
-        raise SceneError(
-            f"{what}: {cls.__qualname__}.params_type must be the dataclass of its parameters "
+        return (
+            f"{cls.__qualname__}.params_type must be the dataclass of its parameters "
             f"(its fields are the scene file's keys), got {params!r}"
         )
     bad = unreadable_fields(params)
     if bad:
-        raise SceneError(
-            f"{what}: {params.__qualname__} has fields a scene file cannot give: {'; '.join(bad)}"
-        )
-    return params
+        return f"{params.__qualname__} has fields a scene file cannot give: {'; '.join(bad)}"
+    return None
+
+
+def _params_type(cls: type[Effect]) -> type:
+    """The parameter dataclass of a registered effect (``_effect_problem`` made sure of it)."""
+    return cast(type, cls.params_type)
+
+
+#: the built-in effects, in the same registry as a user's
+_BUILTINS: dict[str, type[Effect]] = {
+    "plane": PlaneWall,
+    # the planar-robot report: a rigid wall is "a spring with a very high stiffness", i.e. a
+    # plane wall
+    "rigid_wall": PlaneWall,
+    "sphere": SphereContact,
+    "box": BoxContact,
+    "spring": Spring,
+    "damping_area": DampingArea,
+    "facilitating_area": FacilitatingArea,
+    "rough_wall": RoughWall,
+    "friction": DryFriction,
+    "pixel_grid": PixelGrid,
+    "fem_block": FemBlock,
+}
+#: the built-in type names
+BUILTIN_EFFECT_TYPES: tuple[str, ...] = tuple(_BUILTINS)
+
+#: every effect type: built in, registered, and those of the ``hapticnet.effects`` entry points
+REGISTRY: Registry[type[Effect]] = Registry(
+    "effect type",
+    builtins=_BUILTINS,
+    group=ENTRY_POINT_GROUP,
+    check=_effect_problem,
+    error=SceneError,
+)
 
 
 def register_effect(type_name: str, cls: type[Effect], *, replace: bool = False) -> type[Effect]:
@@ -126,81 +151,45 @@ def register_effect(type_name: str, cls: type[Effect], *, replace: bool = False)
     nothing; with another class it raises SceneError unless ``replace=True`` (which may also
     replace a built-in). Raises SceneError for a class the loader could not build.
     """
-    if not isinstance(type_name, str) or not type_name or type_name != type_name.strip():
-        raise SceneError(
-            f"an effect type name must be a non-empty string without surrounding spaces, "
-            f"got {type_name!r}"
-        )
-    params = _check_class(type_name, cls)
-    old = _TYPES.get(type_name)
-    if old is not None and old[0] is not cls and not replace:
-        raise SceneError(
-            f"effect type {type_name!r} is already registered to {old[0].__module__}."
-            f"{old[0].__qualname__}; choose another name, or pass replace=True"
-        )
-    _TYPES[type_name] = (cls, params)
-    return cls
-
-
-def _from_entry_point(type_name: str) -> tuple[type[Effect], type] | None:
-    found = [ep for ep in metadata.entry_points(group=ENTRY_POINT_GROUP) if ep.name == type_name]
-    if not found:
-        return None
-    ep = found[0]
-    where = f"entry point {ep.name!r} = {ep.value!r} of group {ENTRY_POINT_GROUP!r}"
-    dist = getattr(ep, "dist", None)
-    if dist is not None:
-        where += f" (package {dist.name})"
-    try:
-        cls = ep.load()
-    except (ImportError, AttributeError) as exc:  # not installed, or a wrong value
-        raise SceneError(f"{where}: cannot be loaded: {type(exc).__name__}: {exc}") from None
-    try:
-        register_effect(type_name, cls)
-    except SceneError as exc:
-        raise SceneError(f"{where}: {exc}") from None
-    return _TYPES[type_name]
+    return REGISTRY.register(type_name, cls, replace=replace)
 
 
 def lookup_effect(type_name: str) -> tuple[type[Effect], type] | None:
     """(effect class, parameter dataclass) of ``type_name``: registered, or found in the
     ``hapticnet.effects`` entry points (and registered then); None if neither knows it."""
-    entry = _TYPES.get(type_name)
-    if entry is None:
-        entry = _from_entry_point(type_name)
-    return entry
+    cls = REGISTRY.find(type_name)
+    return None if cls is None else (cls, _params_type(cls))
 
 
 def effect_types() -> tuple[str, ...]:
     """The registered type names, built-ins first (entry points appear once used)."""
-    return tuple(_TYPES)
+    return tuple(REGISTRY.names(entry_points=False))
 
 
 def available_effect_types() -> tuple[str, ...]:
     """The registered type names and those the ``hapticnet.effects`` entry points offer."""
-    names = dict.fromkeys(_TYPES)
-    names.update(dict.fromkeys(ep.name for ep in metadata.entry_points(group=ENTRY_POINT_GROUP)))
-    return tuple(names)
+    return tuple(REGISTRY.names())
 
 
-#: the built-in effects, registered through the same mechanism as a user's
-_BUILTINS: tuple[tuple[str, type[Effect]], ...] = (
-    ("plane", PlaneWall),
-    # the planar-robot report: a rigid wall is "a spring with a very high stiffness", i.e. a
-    # plane wall
-    ("rigid_wall", PlaneWall),
-    ("sphere", SphereContact),
-    ("box", BoxContact),
-    ("spring", Spring),
-    ("damping_area", DampingArea),
-    ("facilitating_area", FacilitatingArea),
-    ("rough_wall", RoughWall),
-    ("friction", DryFriction),
-    ("pixel_grid", PixelGrid),
-    ("fem_block", FemBlock),
-)
-for _name, _cls in _BUILTINS:
-    register_effect(_name, _cls)
-#: the built-in type names
-BUILTIN_EFFECT_TYPES: tuple[str, ...] = tuple(name for name, _ in _BUILTINS)
-del _name, _cls
+class _EffectTypes(Mapping[str, tuple[type[Effect], type]]):
+    """``type`` name -> (effect class, parameter dataclass) of every registered type (entry
+    points once used): read-only, and live."""
+
+    def __getitem__(self, type_name: str) -> tuple[type[Effect], type]:
+        if type_name not in effect_types():
+            raise KeyError(type_name)
+        cls = REGISTRY.get(type_name)
+        return cls, _params_type(cls)
+
+    def __iter__(self) -> Iterator[str]:
+        return iter(effect_types())
+
+    def __len__(self) -> int:
+        return len(effect_types())
+
+    def __repr__(self) -> str:
+        return f"EFFECT_TYPES({list(self)})"
+
+
+#: ``type`` name -> (effect class, parameter dataclass); a read-only, live view
+EFFECT_TYPES: Mapping[str, tuple[type[Effect], type]] = _EffectTypes()

@@ -25,7 +25,7 @@ FAKE_MODULE = "tests.devices.fake_family"
 @pytest.fixture(autouse=True)
 def clean_registry(monkeypatch):
     """Each test starts with no registered families and leaves none behind."""
-    monkeypatch.setattr(registry, "_registered", {})
+    monkeypatch.setattr(registry, "REGISTRY", registry.REGISTRY.fresh())
 
 
 def params_file(tmp_path: Path, family: str, name: str = "stage") -> Path:

@@ -92,12 +92,9 @@ stiffness_n_per_m = 400.0
 
 
 @pytest.fixture(autouse=True)
-def clean_registry():
+def clean_registry(monkeypatch):
     """Every test starts from the built-ins and leaves them so."""
-    saved = dict(registry._TYPES)
-    yield
-    registry._TYPES.clear()
-    registry._TYPES.update(saved)
+    monkeypatch.setattr(registry, "REGISTRY", registry.REGISTRY.fresh())
 
 
 def write(tmp_path: Path, text: str, name: str = "scene.toml") -> Path:
@@ -273,7 +270,7 @@ def test_a_broken_entry_point_is_named(tmp_path, monkeypatch):
         with pytest.raises(SceneError) as err:
             load_scene(path)
         text = str(err.value)
-        assert str(path) in text and f"entry point {kind!r}" in text, text
+        assert str(path) in text and f"entry point {kind} = '" in text, text
         assert "package snapfx" in text and words in text, text
 
 

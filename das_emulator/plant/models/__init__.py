@@ -4,13 +4,14 @@ device's parameter file, never from the host's forward kinematics.
 A builder is ``build(device, params) -> MultibodySpec``: it reads the geometry from
 ``device.params`` (the parsed parameter file) and the joint limits and encoder specs from the
 device, and the dynamics from ``params`` (the file's ``[plant]`` section). A user's own family
-registers its builder with ``register_plant_model(family, builder)``; a device whose family has
-none runs on the per-joint plant (``--plant simple``).
+registers its builder with ``register_plant_model(family, builder)``, or an installed package
+offers it in the entry-point group ``hapticnet.plant_models`` (name = the family, value = the
+builder), which also reaches an emulator started as its own process; a device whose family
+has none runs on the per-joint plant (``--plant simple``).
 """
 
 from __future__ import annotations
 
-import importlib
 from collections.abc import Callable
 
 import mujoco
@@ -19,19 +20,32 @@ from das_emulator.plant.mjcf import MultibodySpec
 from das_emulator.plant.params import PlantParams, load_plant_params
 from devices.base import DeviceModel
 from protocol.errors import ConfigurationError
+from runtime.plugins import Registry
 
 Builder = Callable[[DeviceModel, PlantParams], MultibodySpec]
 
-#: the shipped families and the module that builds each one's model
-_SHIPPED = {
-    "spbs": "das_emulator.plant.models.spbs",
-    "pantograph": "das_emulator.plant.models.pantograph",
-    "twin_pantograph": "das_emulator.plant.models.twin_pantograph",
-    "hiphad": "das_emulator.plant.models.hiphad",
-    "planar3": "das_emulator.plant.models.planar3",
-    "null": "das_emulator.plant.models.null",
+#: the entry-point group of plant model builders added by installed packages
+ENTRY_POINT_GROUP = "hapticnet.plant_models"
+
+#: the shipped families and the builder of each one's model, imported when first used
+SHIPPED: dict[str, str] = {
+    family: f"das_emulator.plant.models.{family}:build"
+    for family in ("spbs", "pantograph", "twin_pantograph", "hiphad", "planar3", "null")
 }
-_REGISTERED: dict[str, Builder] = {}
+
+
+def _builder_problem(builder: object) -> str | None:
+    return None if callable(builder) else f"{builder!r} is not callable"
+
+
+#: device family -> its model builder: shipped, registered, or from an entry point
+REGISTRY: Registry[Builder] = Registry(
+    "plant model",
+    builtins=SHIPPED,
+    group=ENTRY_POINT_GROUP,
+    check=_builder_problem,
+    taken="device family {name!r} already has a plant model; pass replace=True",
+)
 
 
 class NoMultibodyModelError(ConfigurationError):
@@ -40,15 +54,7 @@ class NoMultibodyModelError(ConfigurationError):
 
 def register_plant_model(family: str, builder: Builder, *, replace: bool = False) -> None:
     """Make ``builder`` build the multibody model of device family ``family``."""
-    if not callable(builder):
-        raise ConfigurationError(f"plant model of {family!r}: {builder!r} is not callable")
-    if not replace and (family in _REGISTERED or family in _SHIPPED):
-        if _REGISTERED.get(family) is builder:
-            return
-        raise ConfigurationError(
-            f"device family {family!r} already has a plant model; pass replace=True"
-        )
-    _REGISTERED[family] = builder
+    REGISTRY.register(family, builder, replace=replace)
 
 
 def device_family(device: DeviceModel) -> str:
@@ -56,21 +62,19 @@ def device_family(device: DeviceModel) -> str:
 
 
 def has_plant_model(device: DeviceModel) -> bool:
-    family = device_family(device)
-    return family in _REGISTERED or family in _SHIPPED
+    return device_family(device) in REGISTRY
 
 
 def builder_for(device: DeviceModel) -> Builder:
     family = device_family(device)
-    if family in _REGISTERED:
-        return _REGISTERED[family]
-    if family in _SHIPPED:
-        return importlib.import_module(_SHIPPED[family]).build
-    known = ", ".join(sorted(set(_SHIPPED) | set(_REGISTERED)))
-    raise NoMultibodyModelError(
-        f"device family {family!r} has no multibody model (known: {known}); run it with "
-        "--plant simple or register one with das_emulator.plant.register_plant_model"
-    )
+    builder = REGISTRY.find(family)
+    if builder is None:
+        known = ", ".join(sorted(REGISTRY.names()))
+        raise NoMultibodyModelError(
+            f"device family {family!r} has no multibody model (known: {known}); run it with "
+            "--plant simple or register one with das_emulator.plant.register_plant_model"
+        )
+    return builder
 
 
 def build_spec(device: DeviceModel, params: PlantParams | None = None) -> MultibodySpec:
