@@ -143,7 +143,7 @@ class DataUDP(asyncio.DatagramProtocol):
     def __init__(self, box: BoxEmulator) -> None:
         self.box = box
 
-    def connection_made(self, transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport: asyncio.DatagramTransport) -> None:  # type: ignore[override]
         self.transport = transport
 
     def datagram_received(self, data: bytes, addr) -> None:
@@ -165,7 +165,7 @@ class DataTCP(asyncio.Protocol):
         self.peer = None
         self.frames = FrameReassembler(box.firmware.config.tx_bytes)
 
-    def connection_made(self, transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         self.transport = transport
         self.peer = transport.get_extra_info("peername")[:2]
         sock = transport.get_extra_info("socket")
@@ -240,7 +240,7 @@ class Management(asyncio.Protocol):
         self._idle: asyncio.TimerHandle | None = None
         self._closed_on_error = False
 
-    def connection_made(self, transport) -> None:  # type: ignore[override]
+    def connection_made(self, transport: asyncio.Transport) -> None:  # type: ignore[override]
         self.transport = transport
         box = self.box
         counters = box.firmware.mgmt_counters

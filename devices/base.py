@@ -16,6 +16,7 @@ import math
 from abc import ABC, abstractmethod
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 
@@ -128,7 +129,7 @@ class ForwardSolution:
 
     tip: tuple[float, ...]
     rotation: tuple[tuple[float, ...], ...] | None = None
-    candidates: tuple = field(default=())
+    candidates: tuple[Any, ...] = field(default=())
 
 
 def _joint_to_motor_torque(enc: EncoderSpec, joint_torque: float) -> float:
@@ -191,7 +192,7 @@ class DeviceModel(ABC):
     condition_limit: float = 500.0
     #: the parameter table the model was built from (its TOML file, ``plant`` section
     #: included), and where it came from; set by ``devices.load_device``
-    params: dict = {}  # noqa: RUF012 - replaced per instance, never mutated
+    params: dict[str, Any] = {}  # noqa: RUF012 - replaced per instance, never mutated
     source: str = "<built in code>"
 
     def __init__(
@@ -344,7 +345,7 @@ class DeviceModel(ABC):
         """A joint configuration well inside the workspace (used by tests and the plant)."""
         return tuple(0.5 * (lo + hi) for lo, hi in self.joint_limits)
 
-    def sample_joints(self, rng: np.random.Generator, n: int, margin: float = 0.1):
+    def sample_joints(self, rng: np.random.Generator, n: int, margin: float = 0.1) -> np.ndarray:
         """n random joint configurations inside the limits shrunk by ``margin`` of the range."""
         lo = np.array([a for a, _ in self.joint_limits])
         hi = np.array([b for _, b in self.joint_limits])

@@ -283,7 +283,7 @@ class Hiphad(DeviceModel):
 
     # ---- kinematics, eq. (1)-(4) -------------------------------------------------------------
 
-    def tip(self, q: Sequence[float]) -> tuple[float, ...]:
+    def tip(self, q: Sequence[float]) -> Vec3:
         """Platform (wrist point) position, eq. (1): W_ri = S + l1 sin(theta_i1). Hot path."""
         s, l1 = self.geometry.s_m, self.geometry.l1_m
         return (s + l1 * math.sin(q[0]), s + l1 * math.sin(q[1]), s + l1 * math.sin(q[2]))
@@ -500,7 +500,7 @@ class Hiphad(DeviceModel):
                     ),
                 )
             )
-        bodies.append((m.platform_kg, tuple(self.tip(q))))
+        bodies.append((m.platform_kg, self.tip(q)))
         return bodies
 
     def potential_energy(self, q: Sequence[float]) -> float:

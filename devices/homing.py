@@ -12,6 +12,7 @@ import enum
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import cast
 
 from devices.base import DeviceError
 from devices.params_common import check_fields, given
@@ -237,6 +238,7 @@ class JointHoming:
                 self._fire(HomingEvent.LIMIT_REACHED, now, angle)
             elif stopped:
                 self.upper = angle
+                assert self.lower is not None  # SEEK_UPPER comes after SEEK_LOWER found it
                 measured = self.upper - self.lower
                 if abs(measured - self.nominal_range) <= c.range_tolerance_rad:
                     self._fire(HomingEvent.RANGE_OK, now, angle)
@@ -269,6 +271,7 @@ class JointHoming:
         """PID on a set-point ramped to the middle at the seek speed (CENTRE and DONE)."""
         c = self.config
         target = self.middle
+        assert target is not None  # CENTRE and DONE come after both limits were found
         step = c.seek_speed_rad_s * dt
         ref = self._reference
         self._reference = ref = (
@@ -313,8 +316,9 @@ class Homing:
                 + ", ".join(j.phase.name for j in self.joints)
                 + ("; " + "; ".join(self.failures) if self.failures else "")
             )
+        # every joint DONE: each found both limits, so none of these is None
         return HomingResult(
-            tuple(j.lower for j in self.joints),
-            tuple(j.upper for j in self.joints),
-            tuple(j.middle for j in self.joints),
+            cast("tuple[float, ...]", tuple(j.lower for j in self.joints)),
+            cast("tuple[float, ...]", tuple(j.upper for j in self.joints)),
+            cast("tuple[float, ...]", tuple(j.middle for j in self.joints)),
         )

@@ -393,7 +393,9 @@ class Planar3R(DeviceModel):
             q = self._limited_step(q, (tx - x, ty - y), limits)
         return None, best
 
-    def _limited_step(self, q: list[float], dx: tuple[float, float], limits) -> list[float]:
+    def _limited_step(
+        self, q: list[float], dx: tuple[float, float], limits: Sequence[tuple[float, float]]
+    ) -> list[float]:
         """A DLS step that respects the joint limits: a joint the step would push past a limit
         is parked on it and locked, and the step is recomputed for the others."""
         locked = [False, False, False]

@@ -57,7 +57,7 @@ from __future__ import annotations
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, cast
 
 import numpy as np
 
@@ -95,6 +95,8 @@ SELECTION_RULE = "v1x > 0, v2x > 0, v3x > 0, v1z < 0"
 Rotation = tuple[tuple[float, float, float], tuple[float, float, float], tuple[float, float, float]]
 #: the platform axes v1, v2, v3 flattened: (v1x, v1y, v1z, v2x, ..., v3z)
 Frame = tuple[float, float, float, float, float, float, float, float, float]
+#: a 3-vector in plain floats
+Vec3 = tuple[float, float, float]
 
 
 @dataclass(frozen=True, slots=True)
@@ -360,10 +362,10 @@ def _arc(
 # ---- Jacobian and statics in plain floats, eqs (30)-(32), (39) -------------------------
 
 
-def _legs(t1: float, t2: float, t3: float, v: Frame):
+def _legs(t1: float, t2: float, t3: float, v: Frame) -> tuple[list[Vec3], list[float]]:
     """Rows a_i = w_i x v_i of A (eq (31)) and diagonal B_ii = (u_i x w_i) . v_i (eq (32))."""
-    out_a = []
-    out_b = []
+    out_a: list[Vec3] = []
+    out_b: list[float] = []
     for i, t in enumerate((t1, t2, t3)):
         ce, se = ETA_COS_SIN[i]
         st, ct = math.sin(t), math.cos(t)
@@ -375,16 +377,16 @@ def _legs(t1: float, t2: float, t3: float, v: Frame):
     return out_a, out_b
 
 
-def _cross(a, b):
+def _cross(a: Sequence[float], b: Sequence[float]) -> Vec3:
     return (a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0])
 
 
-def _sym_cond(a, bdiag, det_j: float) -> float:
+def _sym_cond(a: Sequence[Vec3], bdiag: Sequence[float], det_j: float) -> float:
     """Exact 2-norm condition of J from the eigenvalues of M = J J^T (closed form)."""
     a1, a2, a3 = a
     b1, b2, b3 = bdiag
 
-    def dot(x, y):
+    def dot(x: Vec3, y: Vec3) -> float:
         return x[0] * y[0] + x[1] * y[1] + x[2] * y[2]
 
     m00 = dot(a1, a1) / (b1 * b1)
@@ -509,7 +511,7 @@ class SPBS(DeviceModel):
         self.home_rotation: Rotation = frame_to_rotation(home)
         self.handle_axis_platform: tuple[float, float, float] = self.home_rotation[0]
         self._frame_key: tuple[float, float, float] | None = None
-        self._frame_value: Frame = ()
+        self._frame_value: Frame = cast("Frame", ())  # read only once _frame_key is set
 
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> SPBS:
@@ -596,13 +598,13 @@ class SPBS(DeviceModel):
 
     def link_points(
         self, q: Sequence[float], radius_m: float = 0.08
-    ) -> list[list[tuple[float, float, float]]]:
+    ) -> list[list[tuple[float, ...]]]:
         """The mechanism for drawing (m): per leg the arcs u_i -> w_i -> v_i (actuator, link
         and platform axes, eqs (2), (3) and the selected frame) on a sphere of ``radius_m``
         round the centre O, then the handle from O to the tip. Not on the hot path."""
         t = (q[0], q[1], q[2])
         v = selected_frame(*t)
-        out: list[list[tuple[float, float, float]]] = []
+        out: list[list[tuple[float, ...]]] = []
         for i in range(3):
             u = actuator_axis(i)
             w = link_axis(i, t[i])
@@ -686,7 +688,8 @@ class SPBS(DeviceModel):
     def joint_rates(self, q: Sequence[float], phi_dot: Sequence[float]) -> np.ndarray:
         """theta_dot = J R phi_dot (eq (35)) for fixed-angle rates phi_dot (rad/s)."""
         r = euler_rate_matrix(self.fixed_angles(q))
-        return self.jacobian(q) @ r @ np.asarray(phi_dot, dtype=float)
+        rates: np.ndarray = self.jacobian(q) @ r @ np.asarray(phi_dot, dtype=float)
+        return rates
 
     def tip_jacobian(self, q: Sequence[float]) -> np.ndarray:
         """d tip / d q (3x4): omega x p per actuator rate, omega = J^-1 theta_dot = A^-1 B
@@ -720,7 +723,9 @@ class SPBS(DeviceModel):
 
     # ---- statics, eq (39) --------------------------------------------------------------
 
-    def _static(self, q, point, force):
+    def _static(
+        self, q: Sequence[float], point: Sequence[float] | None, force: Sequence[float]
+    ) -> tuple[Vec3, float, tuple[float, float, float, float], float, float]:
         """(moment, handle force, torques, scale, condition) in plain floats."""
         t1, t2, t3 = q[0], q[1], q[2]
         fx, fy, fz = force
@@ -759,7 +764,9 @@ class SPBS(DeviceModel):
         )
         return (mx, my, mz), handle, tau, scale, cond
 
-    def _condition(self, a, b, cof, det_a):
+    def _condition(
+        self, a: Sequence[Vec3], b: Sequence[float], cof: Sequence[Vec3], det_a: float
+    ) -> float:
         b1, b2, b3 = b
         if det_a == 0.0 or b1 * b2 * b3 == 0.0:
             return math.inf
@@ -773,7 +780,8 @@ class SPBS(DeviceModel):
         ) / (det_a * det_a)
         bound_sq = fro_j * fro_inv
         if bound_sq <= self.condition_fade_start * self.condition_fade_start:
-            return bound_sq**0.5  # kappa_2 <= this bound <= fade start: no fade either way
+            bound: float = bound_sq**0.5
+            return bound  # kappa_2 <= this bound <= fade start: no fade either way
         return _sym_cond(a, b, det_a / (b1 * b2 * b3))
 
     def condition_floats(self, q: Sequence[float]) -> float:
@@ -804,11 +812,11 @@ class SPBS(DeviceModel):
             raise DeviceError(f"{self.name}: point and force need 3 components each")
         moment, handle, tau, scale, _ = self._static((t1, t2, t3, d), r, f)
         return HandleLoad(
-            point_m=r,  # type: ignore[arg-type]
-            force_n=f,  # type: ignore[arg-type]
+            point_m=r,
+            force_n=f,
             moment_nm=moment,
             handle_force_n=handle,
-            torques=tau,  # type: ignore[arg-type]
+            torques=tau,
             force_scale=scale,
             condition=self.condition_floats((t1, t2, t3)),
         )
@@ -828,11 +836,11 @@ class SPBS(DeviceModel):
         except NoValidSolutionError:
             return False
 
-    def sample_joints(self, rng: np.random.Generator, n: int, margin: float = 0.1):
+    def sample_joints(self, rng: np.random.Generator, n: int, margin: float = 0.1) -> np.ndarray:
         """n random configurations inside the shrunk joint limits *and* the workspace: the
         workspace of a parallel mechanism is not a box (it is bounded by the singularities
         where the selection rule changes), so boxes are drawn from and rejected."""
-        out = []
+        out: list[np.ndarray] = []
         draws = 0
         while len(out) < n:
             batch = DeviceModel.sample_joints(self, rng, max(2 * n, 8), margin)

@@ -238,7 +238,9 @@ class ObserverGains:
     k_v: float
 
     @classmethod
-    def for_bandwidth(cls, mass_matrix: Matrix2, bandwidth_hz: float, damping: float = 1.0):
+    def for_bandwidth(
+        cls, mass_matrix: Matrix2, bandwidth_hz: float, damping: float = 1.0
+    ) -> ObserverGains:
         """Gains that give the error dynamics D e'' + k_v D e' + k_p e = tau_env the natural
         frequency ``bandwidth_hz`` and damping ratio ``damping`` at ``mass_matrix``."""
         if bandwidth_hz <= 0.0 or damping <= 0.0:
@@ -584,7 +586,8 @@ class TwinPantograph(DeviceModel):
         """M_c of eq (2) (3x3; kg, and kg*m^2 for alpha): J_c^T D J_c, the handle's inertia
         with both pantographs' lumped masses."""
         jc = self.jacobian(q)
-        return jc.T @ self.joint_inertia(q) @ jc
+        inertia: np.ndarray = jc.T @ self.joint_inertia(q) @ jc
+        return inertia
 
     def task_inertia_rows(self, q: Sequence[float]) -> tuple[tuple[float, float, float], ...]:
         """``task_inertia(q)`` as three rows of plain floats (hot path)."""
@@ -599,7 +602,7 @@ class TwinPantograph(DeviceModel):
                 row = out[i]
                 for j in range(3):
                     row[j] += a0 * j0[j] + a1 * j1[j]
-        return tuple(tuple(r) for r in out)  # type: ignore[return-value]
+        return tuple(tuple(r) for r in out)  # type: ignore[misc]  # 3 rows of 3, as built
 
     def hand_observer(self, q0: Sequence[float]) -> TwinObserver:
         """A fresh eq (3) observer of both pantographs started at joints ``q0``."""
@@ -669,7 +672,9 @@ class TwinPantograph(DeviceModel):
         tb = _mat_t_vec(jb, (hx - k * ey, hy + k * ex))
         return (ta[0] * scale, ta[1] * scale, tb[0] * scale, tb[1] * scale)
 
-    def minimum_internal_force_torques(self, q: Sequence[float], wrench: Sequence[float]):
+    def minimum_internal_force_torques(
+        self, q: Sequence[float], wrench: Sequence[float]
+    ) -> np.ndarray:
         """The same torques as ``joint_torques`` (without fade-out), the long way: a particular
         solution of J_c^T tau = u (least squares), plus the multiple of the null-space vector of
         J_c^T that cancels the bar's internal force."""
@@ -680,7 +685,8 @@ class TwinPantograph(DeviceModel):
         t_n = self.bar_internal_force(q, n)
         if abs(t_n) < 1e-12:
             raise NoValidSolutionError("the null space of J_c^T does not load the bar")
-        return tau_p - (t_p / t_n) * n
+        torques: np.ndarray = tau_p - (t_p / t_n) * n
+        return torques
 
     # ---- workspace ----------------------------------------------------------------------
 

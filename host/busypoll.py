@@ -38,7 +38,7 @@ class BusyPollLink:
     spins = True
 
     def __init__(self, kind: str, host: str, port: int) -> None:
-        self.kind = check_transport(kind)
+        self.kind: str = check_transport(kind)  # the Driver protocol's kind: str
         self.host = host
         self.port = port
         self.sock: socket.socket | None = None
@@ -123,6 +123,7 @@ class BusyPollLink:
         """Send ``first``, then spin: until ``end`` or ``stop`` (a run), or until the core has
         taken the reply (``until_reply``, one exchange of a loop the user owns)."""
         sock = self.sock
+        assert sock is not None  # connect() opened it
         recv, send = sock.recv, sock.send
         if self.kind == "tcp" and self._frames is None:
             self._frames = FrameReassembler(core.rx.size)

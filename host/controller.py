@@ -213,7 +213,8 @@ class Controller:
             return False
         if dt > 0.0:
             a = dt / (dt + self._velocity_tau_s)  # first-order low-pass of the difference
-            old = zip(self.velocity, tip, self._prev_tip, strict=True)
+            # dt > 0 only once a sample set _prev_tip (no narrowing on the hot path)
+            old = zip(self.velocity, tip, self._prev_tip, strict=True)  # type: ignore[arg-type]
             self.velocity = tuple([v + a * ((x - p) / dt - v) for v, x, p in old])
         self._prev_tip = tip
         self._prev_t = now
@@ -222,7 +223,7 @@ class Controller:
         self.sensed = True
         return True
 
-    def _observe(self, q, dt: float) -> bool:
+    def _observe(self, q: tuple[float, ...], dt: float) -> bool:
         """Step the hand-force observer with the torques that acted since the last sample
         (started, or restarted after a pause of ``OBSERVER_RESTART_S``, at ``q``)."""
         obs = self._observer
@@ -269,7 +270,7 @@ class Controller:
             wrench = (0.0,) * self.device.task_dim
         return self._command_task(tuple(wrench[: self.position_dim]), tuple(wrench))
 
-    def _command_task(self, force: tuple[float, ...], full_force) -> Command:
+    def _command_task(self, force: tuple[float, ...], full_force: Sequence[float]) -> Command:
         try:
             tau = self.device.joint_torques(self.q, full_force)
         except DeviceError as exc:
@@ -295,7 +296,7 @@ class Controller:
         self.moment = 0.0
         return self._finish(self._zero_force, tuple(torques))
 
-    def _finish(self, force: tuple[float, ...], tau) -> Command:
+    def _finish(self, force: tuple[float, ...], tau: Sequence[float]) -> Command:
         tau, scale = limit_torques(tau, self.torque_limits)
         volts = self._volts_of(tau)
         if not math.isfinite(sum(volts) + sum(force)):
@@ -359,7 +360,7 @@ class Controller:
         """The joint torques (N*m, or N) of ``measured_currents`` (the SPBS paper, Fig. 19)."""
         return self.device.currents_to_joint_torques(self.measured_currents()[: self.n_joints])
 
-    def _row(self, force, tau) -> tuple:
+    def _row(self, force: Sequence[float], tau: Sequence[float]) -> tuple[float, ...]:
         nan = NAN
         q4 = (*self.q, nan, nan, nan, nan)[:4]
         tip3 = (*self.tip, 0.0, 0.0, 0.0)[:3]

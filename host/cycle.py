@@ -61,7 +61,7 @@ class Command(NamedTuple):
     #: why the command is zero, when the controller had to command zero
     fault: str | None = None
     #: the recording's row (``runtime.recording.RECORD_COLUMNS``); None when not recording
-    row: tuple | None = None
+    row: tuple[float, ...] | None = None
 
 
 # ---- events -----------------------------------------------------------------------------

@@ -30,7 +30,7 @@ import dataclasses
 import math
 import threading
 from collections.abc import Callable
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from rich.measure import Measurement
 from rich.segment import Segment
@@ -42,6 +42,7 @@ from protocol.errors import ConfigurationError
 if TYPE_CHECKING:
     from types import TracebackType
 
+    from rich.color import ColorSystem
     from rich.console import Console, ConsoleOptions, RenderResult
 
 #: torque fraction of its limit from which a bar turns "near the limit"
@@ -457,7 +458,7 @@ class Dashboard:
         self.refresh_hz = float(refresh_hz)
         self._console = console
         self._out: Console | None = None
-        self._system = None
+        self._system: ColorSystem | None = None
         self._codes: dict[Style | None, tuple[str, str]] = {}
         self._live = False
         self._height = 0
@@ -486,6 +487,7 @@ class Dashboard:
     def _text(self, frame: Frame) -> str:
         """The frame as terminal text: each segment in its style's codes, lines cropped to
         the console's width (every glyph of a frame is one cell wide)."""
+        assert self._out is not None  # drawn only between __enter__ and __exit__
         width = self._out.width
         codes, system = self._codes, self._system
         out: list[str] = []
@@ -514,6 +516,7 @@ class Dashboard:
         """Draw the current frame over the previous one."""
         text = self._text(self.get_renderable())
         back = f"\r\x1b[{self._height}A\x1b[J" if self._height and self._live else ""
+        assert self._out is not None  # _text() needed it too
         try:
             self._out.file.write(back + text)
             self._out.file.flush()
@@ -532,6 +535,7 @@ class Dashboard:
         self._prepare(self._console if self._console is not None else Console())
         self._done.clear()
         if self._live:
+            assert self._out is not None  # _prepare() set it
             self._out.show_cursor(False)
             self._thread = threading.Thread(
                 target=self._refresh_loop, name="hapticnet-dashboard", daemon=True
@@ -570,7 +574,10 @@ def _style_codes(style: Style | None, system) -> tuple[str, str]:
 
 def sample_snapshot() -> LoopSnapshot:
     """A busy SPBS wall-push snapshot, for measuring and for a look at the layout."""
-    per_joint = {"joint_units": ("N*m", "N*m", "N*m", "N"), "motor_torque_limits": (0.1,) * 4}
+    per_joint: dict[str, Any] = {
+        "joint_units": ("N*m", "N*m", "N*m", "N"),
+        "motor_torque_limits": (0.1,) * 4,
+    }
     known = {f.name for f in dataclasses.fields(LoopSnapshot)}
     return LoopSnapshot(
         **{k: v for k, v in per_joint.items() if k in known},

@@ -148,7 +148,7 @@ class LockStepCore:
         self._sent_at = 0.0
         self._deadline = INF
         self._last_command = b""
-        self._last_volts = ZERO_VOLTS
+        self._last_volts: tuple[float, ...] = ZERO_VOLTS
         self._pending: bytes | None = None
         self._consecutive_losses = 0
         self._streak_from_s = 0.0
@@ -166,13 +166,13 @@ class LockStepCore:
         self.guard: StabilityGuard | None = None
         #: the guard has accepted the scene (always, without a guard)
         self.armed = True
-        self._record: Callable[[tuple], object] | None = None
+        self._record: Callable[[tuple[float, ...]], object] | None = None
         self._events: deque[Event] = deque()
         self._notify: Callable[[], object] | None = None
 
     # ---- building commands --------------------------------------------------------------
 
-    def _command(self, volts, now: float, flags: int = 0) -> bytes:
+    def _command(self, volts: tuple[float, ...], now: float, flags: int = 0) -> bytes:
         """The wire command for four channels of ``volts`` (the layout's extra fields
         filled in)."""
         n = self._n_tx
@@ -325,7 +325,8 @@ class LockStepCore:
             return None
         self._pending = None
         self.send_at = INF
-        error = self.pacer.on_send(now)
+        # a command is held only in a fixed-rate run: the pacer is there (hot path)
+        error = self.pacer.on_send(now)  # type: ignore[union-attr]
         self.stats.on_period_error(error)
         self._period_error_us = error * 1e6
         return self._send(data, now)
@@ -362,7 +363,7 @@ class LockStepCore:
         *,
         pacer: Pacer | None = None,
         guard: StabilityGuard | None = None,
-        record: Callable[[tuple], object] | None = None,
+        record: Callable[[tuple[float, ...]], object] | None = None,
         on_event: Callable[[], object] | None = None,
     ) -> None:
         """Start counting a new run with ``controller`` on the same link (``pacer``: at a

@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import asyncio
 import itertools
+from typing import cast
 
 from protocol.codes import ErrorCode
 from protocol.errors import HapticError, HapticTimeoutError, RemoteError, RemoteProtocolError
@@ -125,11 +126,12 @@ class ManagementClient:
     # ---- the requests -------------------------------------------------------------------
 
     async def hello(self, client: str = "host") -> HelloReply:
-        reply = await self.request(Hello(PROTOCOL_VERSION, client))
+        # expect_reply checked that a hello was answered by a hello_reply
+        reply = cast(HelloReply, await self.request(Hello(PROTOCOL_VERSION, client)))
         check_version(PROTOCOL_VERSION, reply.version, we="host", they="box")
         self.box_version = reply.version
-        self.nonce = reply.nonce  # type: ignore[attr-defined]
-        return reply  # type: ignore[return-value]
+        self.nonce = reply.nonce
+        return reply
 
     async def claim(
         self,

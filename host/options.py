@@ -8,7 +8,8 @@ checking the value again.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass
+from collections.abc import Mapping
+from dataclasses import KW_ONLY, dataclass, field
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -26,7 +27,7 @@ from protocol.layouts import (
     sample_layout,
 )
 from protocol.management import normalise_secret
-from runtime.options import Transport, check_port, check_transport
+from runtime.options import check_port, check_transport
 
 if TYPE_CHECKING:
     from host.drivers import Driver
@@ -108,7 +109,7 @@ def web_bind(web: Any) -> tuple[str, int]:
     raise OptionError("web", f"wants True, a port or 'HOST:PORT', got {web!r}")
 
 
-def _torque_limit(model: DeviceModel, torque_limit_nm: Any) -> float | None:
+def _torque_limit(torque_limit_nm: Any) -> float | None:
     if torque_limit_nm is None:
         return None
     try:
@@ -124,122 +125,139 @@ def _torque_limit(model: DeviceModel, torque_limit_nm: Any) -> float | None:
 
 @dataclass(frozen=True, slots=True)
 class LinkOptions:
-    """Everything a session needs to reach and drive its box, checked once (``build``)."""
+    """Everything a session needs to reach and drive its box: the arguments of
+    ``host.connect`` (its signature is this class's), checked and resolved once when built.
 
-    host: str
-    port: int
-    mgmt_port: int
-    model: DeviceModel
-    transport: Transport
-    #: a registered driver's name, or a built ``Driver``
-    driver: str | Driver
-    rx: PacketLayout
-    tx: PacketLayout
-    raw: bool
-    #: per motor (N*m, motor side); None: the device's own
-    torque_limit_nm: float | None
-    connect_timeout_s: float
-    resend_timeout_s: float
-    max_consecutive_losses: int
-    check_device: bool
-    #: the box's shared secret (surrounding whitespace stripped); None for a box without one
-    secret: bytes | None
+    ``das``: the box's data port, "HOST:PORT". ``device``: a name, a TOML path or a
+    ``DeviceModel``. ``transport``: "udp" or "tcp". ``driver``: "asyncio" or "busy-poll", a
+    registered name, or a built ``Driver`` for this box; ``driver_options``: keywords for a
+    named driver's factory (its own options, ``host.drivers.DriverSpec``).
+    ``rx_bytes``/``tx_bytes``: the packet sizes. ``raw``: a box without a management
+    channel. ``mgmt_port``: default the data port + 1. ``torque_limit_nm``: per motor (N*m,
+    motor side; default the device's).
+    ``connect_timeout_s``: for every answer while opening. ``resend_timeout_s``: the resend
+    timeout's upper bound, and ``max_consecutive_losses`` the losses in a row that end a run
+    (``host.link``). ``check_device``: refuse a box of another device. ``secret``: the box's
+    shared secret (surrounding whitespace stripped). ``web``: serve the live browser view
+    while the device is open (True: 127.0.0.1:8765; a port, 0 for any free one; or
+    "HOST:PORT"). ``gravity_compensation``: add the device's gravity torques to the rendered
+    force's torques (None: on for a device that carries its weight, HIPHAD).
+
+    A bad argument is an ``OptionError`` naming it. Once built, ``mgmt_port``, ``secret``,
+    ``torque_limit_nm``, the timeouts and ``gravity_compensation`` hold their resolved values,
+    and ``host``, ``port``, ``model``, ``rx``, ``tx`` and ``web_address`` what they resolve to.
+    """
+
+    das: str
+    _: KW_ONLY
+    device: str | Path | DeviceModel = DEFAULT_DEVICE
+    transport: str = "udp"
+    driver: str | Driver = "asyncio"
+    driver_options: Mapping[str, Any] | None = None
+    rx_bytes: int = SAMPLE_BASE_SIZE
+    tx_bytes: int = CONTROL_BASE_SIZE
+    raw: bool = False
+    mgmt_port: int | None = None
+    torque_limit_nm: float | None = None
+    connect_timeout_s: float = 1.0
+    resend_timeout_s: float = DEFAULT_RESEND_TIMEOUT_S
+    max_consecutive_losses: int = DEFAULT_MAX_CONSECUTIVE_LOSSES
+    check_device: bool = True
+    secret: bytes | str | None = None
+    web: bool | int | str | None = None
+    gravity_compensation: bool | None = None
+    # ---- resolved when built
+    host: str = field(init=False)
+    port: int = field(init=False)
+    model: DeviceModel = field(init=False)
+    rx: PacketLayout = field(init=False)
+    tx: PacketLayout = field(init=False)
     #: where to serve the live view (host, port; port 0: any free one); None: not served
-    web: tuple[str, int] | None
-    #: add the device's gravity torques to the rendered force's torques
-    gravity_compensation: bool
+    web_address: tuple[str, int] | None = field(init=False)
 
-    @classmethod
-    def build(
-        cls,
-        das: str,
-        *,
-        device: str | Path | DeviceModel = DEFAULT_DEVICE,
-        transport: str = "udp",
-        driver: str | Driver = "asyncio",
-        rx_bytes: int = SAMPLE_BASE_SIZE,
-        tx_bytes: int = CONTROL_BASE_SIZE,
-        raw: bool = False,
-        mgmt_port: int | None = None,
-        torque_limit_nm: float | None = None,
-        connect_timeout_s: float = 1.0,
-        resend_timeout_s: float = DEFAULT_RESEND_TIMEOUT_S,
-        max_consecutive_losses: int = DEFAULT_MAX_CONSECUTIVE_LOSSES,
-        check_device: bool = True,
-        secret: bytes | str | None = None,
-        web: bool | int | str | None = None,
-        gravity_compensation: bool | None = None,
-    ) -> LinkOptions:
-        """Check every argument of ``host.connect``; an ``OptionError`` names the first bad
-        one."""
+    def __post_init__(self) -> None:
         from host.drivers import Driver
 
-        host, port = parse_das(das)
-        if mgmt_port is None:
-            mgmt = port + 1
+        put = object.__setattr__  # a frozen dataclass resolves its own fields here, once
+        host, port = parse_das(self.das)
+        put(self, "host", host)
+        put(self, "port", port)
+        if self.mgmt_port is None:
+            put(self, "mgmt_port", port + 1)
         else:
             try:
-                mgmt = check_port(mgmt_port, "mgmt_port")
+                check_port(self.mgmt_port, "mgmt_port")
             except ConfigurationError as exc:
                 raise OptionError("mgmt_port", str(exc).removeprefix("mgmt_port ")) from None
         try:
-            kind = check_transport(transport)
+            kind = check_transport(self.transport)
         except ConfigurationError as exc:
             raise OptionError("transport", str(exc).removeprefix("transport ")) from None
+        driver = self.driver
         if isinstance(driver, Driver):  # a built driver: it must speak the transport
             if driver.kind != kind:
                 raise OptionError(
-                    "driver", f"given speaks {driver.kind}, but transport is {transport!r}"
+                    "driver", f"given speaks {driver.kind}, but transport is {kind!r}"
                 )
         elif not isinstance(driver, str):
             raise OptionError("driver", f"must be a name or a Driver, got {type(driver).__name__}")
+        if self.driver_options is not None:
+            if not isinstance(driver, str):
+                raise OptionError("driver_options", "go with a driver's name, not a built Driver")
+            put(self, "driver_options", dict(self.driver_options))
         try:
-            rx = sample_layout(rx_bytes)
+            put(self, "rx", sample_layout(self.rx_bytes))
         except HapticError as exc:
             raise OptionError("rx_bytes", str(exc), message=str(exc)) from None
         try:
-            tx = control_layout(tx_bytes)
+            put(self, "tx", control_layout(self.tx_bytes))
         except HapticError as exc:
             raise OptionError("tx_bytes", str(exc), message=str(exc)) from None
-        secret_bytes = None if secret is None else normalise_secret(secret, "secret")
-        if secret_bytes is not None and raw:
-            raise OptionError(
-                "secret", "needs the management channel: raw mode never claims (raw=True)"
-            )
-        if not (
-            isinstance(max_consecutive_losses, int)
-            and not isinstance(max_consecutive_losses, bool)
-            and max_consecutive_losses > 0
-        ):
+        if self.secret is not None:
+            put(self, "secret", normalise_secret(self.secret, "secret"))
+            if self.raw:
+                raise OptionError(
+                    "secret", "needs the management channel: raw mode never claims (raw=True)"
+                )
+        losses = self.max_consecutive_losses
+        if not (isinstance(losses, int) and not isinstance(losses, bool) and losses > 0):
             raise OptionError("max_consecutive_losses", "must be a positive whole number")
-        model = resolve_device(device)
-        if gravity_compensation not in (None, True, False):
+        model = resolve_device(self.device)
+        put(self, "model", model)
+        if self.gravity_compensation not in (None, True, False):
             raise OptionError(
-                "gravity_compensation", f"must be True, False or None, got {gravity_compensation!r}"
+                "gravity_compensation",
+                f"must be True, False or None, got {self.gravity_compensation!r}",
             )
         try:  # None: on for a device that carries its weight (HIPHAD)
-            gravity = gravity_compensation_for(model, gravity_compensation)
+            gravity = gravity_compensation_for(model, self.gravity_compensation)
         except DeviceError as exc:
             raise OptionError("gravity_compensation", str(exc), message=str(exc)) from None
-        return cls(
-            host=host,
-            port=port,
-            mgmt_port=mgmt,
-            model=model,
-            transport=kind,
-            driver=driver,
-            rx=rx,
-            tx=tx,
-            raw=bool(raw),
-            torque_limit_nm=_torque_limit(model, torque_limit_nm),
-            connect_timeout_s=positive_seconds(connect_timeout_s, "connect_timeout_s"),
-            resend_timeout_s=positive_seconds(resend_timeout_s, "resend_timeout_s"),
-            max_consecutive_losses=max_consecutive_losses,
-            check_device=bool(check_device),
-            secret=secret_bytes,
-            web=None if web is None or web is False else web_bind(web),
-            gravity_compensation=gravity,
+        put(self, "gravity_compensation", gravity)
+        put(self, "torque_limit_nm", _torque_limit(self.torque_limit_nm))
+        put(
+            self, "connect_timeout_s", positive_seconds(self.connect_timeout_s, "connect_timeout_s")
         )
+        put(self, "resend_timeout_s", positive_seconds(self.resend_timeout_s, "resend_timeout_s"))
+        put(self, "transport", kind)
+        put(self, "raw", bool(self.raw))
+        put(self, "check_device", bool(self.check_device))
+        web = self.web
+        put(self, "web_address", None if web is None or web is False else web_bind(web))
+
+    @property
+    def management_port(self) -> int:
+        """The management channel's port (resolved ``mgmt_port``)."""
+        port = self.mgmt_port
+        assert port is not None  # resolved by __post_init__
+        return port
+
+    @property
+    def secret_bytes(self) -> bytes | None:
+        """The resolved ``secret``."""
+        secret = self.secret
+        assert not isinstance(secret, str)  # normalised by __post_init__
+        return secret
 
     @property
     def address(self) -> str:

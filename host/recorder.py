@@ -104,7 +104,8 @@ class Recorder:
 
     def append(self, row: tuple) -> None:
         """Keep ``row`` (a tuple in column order) for the file. No check, no copy, no I/O."""
-        rows = self._rows
+        # a _Closed raises in append() before it would be counted (no narrowing on the hot path)
+        rows: list[tuple] = self._rows  # type: ignore[assignment]
         rows.append(row)
         if len(rows) >= CHUNK_ROWS:
             self._chunks.append(rows)

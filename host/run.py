@@ -59,7 +59,7 @@ if TYPE_CHECKING:
     from host.management_client import ManagementClient
     from host.recorder import Recorder
     from protocol.layouts import PacketLayout
-    from protocol.management import Status
+    from protocol.management import Fault, Status
 
 #: a cleared fault the samples still show after this long is cleared again (s)
 RECLEAR_AFTER_S = 0.2
@@ -114,43 +114,9 @@ class RunHost(Protocol):
 
 
 class Run:
-    """One ``HapticDevice.run``: controller, guard, recorder, signals, events, result.
-
-    ``prepare`` checks every argument before anything is sent (a ``ConfigurationError`` names
-    the bad one); ``go`` runs the loop. What the arguments mean:
-
-    ``scene``: a ``Scene``, an ``Effect``, a list of effects, a scene name or TOML path, or a
-    callable ``force(x, v, dt)``. The stability guard runs the loop with zero force for its
-    first ``STABILITY_CHECK_AFTER_CYCLES`` cycles, judges the scene at the loop's rate (the
-    set ``rate_hz`` if there is one and the loop keeps up with it, else the measured rate),
-    and then renders it (``stability`` "warn": render anyway and warn). ``record``: a ``.csv``
-    or ``.npz`` file written at the end (an existing file only with ``overwrite``). Failures of
-    the box or the link come back as the result's ``outcome`` and ``error``; a bug in a scene
-    re-raises after the box has been sent zeros.
-
-    ``rate_hz``: a fixed-rate servo (``host.pacing``): command k leaves at its deadline
-    t0 + k / rate_hz (the loop sleeps until shortly before it, then spins to it). A cycle
-    whose reply comes after the next deadline is an overrun; the loop then skips to the next
-    deadline still in the future and never sends early to catch up. The result reports
-    ``rate_set_hz``, ``overruns`` and the absolute ``period_error_us`` percentiles, and a
-    recording the signed ``period_error_us`` of every cycle. None (the default):
-    free-running, each command leaves as soon as the previous reply has been computed.
-
-    ``controller``: ``"direct"`` (the default) renders the scene's force at the tip;
-    ``"impedance"``, ``"two-channel"`` and ``"four-channel"`` (a device with a hand-force
-    observer and a dynamic model: the twin pantograph) shape the device to the target tool
-    by interface control and render the scene on a virtual slave block, fed straight back or
-    through Lawrence's teleoperation architecture (``host.control.teleop``), with gains,
-    target and slave from the teleoperation file ``teleop`` (None: the shipped one, the
-    planar-environment paper's values).
-
-    ``realtime_priority``: run the loop's thread under Linux's SCHED_FIFO at this priority
-    (1-99; ``runtime.realtime``) for the run, so that no normal thread, the kernel's
-    included, takes its CPU between a reply and the next command; the policy it had is given
-    back at the end. Refused (a ``RealtimeError``, before the run) where the system does not
-    allow it (not root, no CAP_SYS_NICE, no rtprio limit) and with a driver that spins
-    (busy-poll), which would take its core from everything else. None (the default): the
-    normal policy.
+    """One ``HapticDevice.run``: controller, guard, recorder, signals, events, result. Built
+    by ``prepare_run`` (which checks every argument before anything is sent); ``go`` runs the
+    loop.
     """
 
     def __init__(
@@ -164,8 +130,11 @@ class Run:
         rate_hz: float | None,
         law: ControlLaw | None,
         realtime_priority: int | None,
+        handle_signals: bool = True,
     ) -> None:
         self.dev = dev
+        #: Ctrl-C / SIGTERM end the run (on the main thread's loop)
+        self.handle_signals = handle_signals
         self.scene = scene
         self.duration_s = duration_s
         self.recorder = recorder
@@ -194,73 +163,9 @@ class Run:
         self._loop: asyncio.AbstractEventLoop | None = None
         #: the thread of the run's event loop (``snapshot`` never waits in it)
         self._loop_thread: int | None = None
-        self._recovery: asyncio.Task | None = None
+        self._recovery: asyncio.Task[None] | None = None
         self._running = False
         self._drain_scheduled = False
-
-    # ---- before the run ------------------------------------------------------------------
-
-    @classmethod
-    def prepare(
-        cls,
-        dev: RunHost,
-        scene: Any = "wall",
-        *,
-        duration_s: float | None = None,
-        record: str | Path | None = None,
-        overwrite: bool = False,
-        stability: str = "refuse",
-        rate_hz: float | None = None,
-        controller: str = "direct",
-        teleop: Any = None,
-        realtime_priority: int | None = None,
-    ) -> Run:
-        """Check the run's arguments (see the class docstring) and build it; nothing is sent."""
-        from host.control.teleop import check_controller, make_law
-
-        rate_hz = check_rate(rate_hz)
-        realtime = check_realtime_priority(realtime_priority)
-        if realtime is not None and dev.driver.spins:
-            raise spinning_refusal("realtime_priority", f"the {dev.driver_name} driver")
-        check_realtime_allowed(realtime)
-        check_controller(controller)
-        if duration_s is not None:
-            duration_s = positive_seconds(duration_s, "duration_s")
-        if stability not in ("refuse", "warn"):
-            raise ConfigurationError(f"stability must be refuse or warn, got {stability!r}")
-        built_scene = as_scene(scene, dev.model.scene_dim)
-        try:
-            law = make_law(controller, dev.model, built_scene, teleop, rate_hz)
-        except DeviceError as exc:
-            raise ConfigurationError(str(exc)) from None
-        recorder = None
-        if record is not None:
-            from host.recorder import Recorder
-
-            recorder = Recorder(
-                Path(record),
-                metadata={
-                    "device": dev.device_name,
-                    "scene": built_scene.name,
-                    "controller": controller,
-                    "transport": dev.transport,
-                    "rx_bytes": dev.rx.size,
-                    "tx_bytes": dev.tx.size,
-                    "rate_set_hz": "free-running" if rate_hz is None else f"{rate_hz:g}",
-                    "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-                },
-                overwrite=overwrite,
-            )
-        return cls(
-            dev,
-            built_scene,
-            duration_s=duration_s,
-            recorder=recorder,
-            stability=stability,
-            rate_hz=rate_hz,
-            law=law,
-            realtime_priority=realtime,
-        )
 
     def _judge(self, rate_hz: float, which: str) -> tuple[str | None, list[str]]:
         """The guard's judge: (refusal, warnings) of the scene at ``rate_hz``. Under a control
@@ -292,7 +197,7 @@ class Run:
         if self._stop is not None:
             self._stop.set()
 
-    async def go(self, core: LockStepCore, *, handle_signals: bool = True) -> RunResult:
+    async def go(self, core: LockStepCore) -> RunResult:
         dev = self.dev
         self._core = core
         self._loop = loop = asyncio.get_running_loop()
@@ -303,7 +208,7 @@ class Run:
         before = len(dev.faults)
         try:
             with contextlib.ExitStack() as guards:
-                guards.enter_context(stop_on_signals(stop.set, enabled=handle_signals))
+                guards.enter_context(stop_on_signals(stop.set, enabled=self.handle_signals))
                 try:
                     # the collector's start-up pass first: once a latched fault is cleared,
                     # the box's watchdog gives 20 ms until the first command
@@ -360,6 +265,7 @@ class Run:
     def _schedule_drain(self) -> None:
         if not self._drain_scheduled:
             self._drain_scheduled = True
+            assert self._loop is not None  # run() set it before the first event
             self._loop.call_soon(self._drain)
 
     def _drain(self) -> None:
@@ -415,7 +321,7 @@ class Run:
 
     # ---- after the run --------------------------------------------------------------------
 
-    async def _end_fault(self):
+    async def _end_fault(self) -> Fault | None:
         box = self.dev.box
         if box is None:
             return None
@@ -425,8 +331,11 @@ class Run:
             return None
         return None if self.dev.idle_watchdog(status) else status.fault
 
-    async def _result(self, error: HapticError | None, interrupted: bool, end_fault) -> RunResult:
+    async def _result(
+        self, error: HapticError | None, interrupted: bool, end_fault: Fault | None
+    ) -> RunResult:
         core, ctl, dev = self._core, self.controller, self.dev
+        assert core is not None  # run() set it
         stats = core.stats
         outcome = Outcome.STOPPED if interrupted else Outcome.COMPLETED
         message: str | None = None
@@ -493,6 +402,7 @@ class Run:
 
     async def _no_sample_reason(self) -> str:
         dev, core = self.dev, self._core
+        assert core is not None  # run() set it
         why = []
         if core.malformed:
             why.append(
@@ -607,3 +517,103 @@ class Run:
             slave=tuple(law.columns) if law is not None else (),
             objects=tuple(law.outlines()) if law is not None else (),
         )
+
+
+def prepare_run(
+    dev: RunHost,
+    scene: Any = "wall",
+    *,
+    duration_s: float | None = None,
+    record: str | Path | None = None,
+    overwrite: bool = False,
+    stability: str = "refuse",
+    handle_signals: bool = True,
+    rate_hz: float | None = None,
+    controller: str = "direct",
+    teleop: Any = None,
+    realtime_priority: int | None = None,
+) -> Run:
+    """A run of the haptic loop on ``dev``, its arguments checked and nothing sent (the
+    device need not be open yet); ``HapticDevice.run`` takes the same arguments and runs it,
+    until ``duration_s`` is over, ``stop()`` is called, or (with ``handle_signals``) Ctrl-C /
+    SIGTERM. A bad argument is a ``ConfigurationError`` naming it.
+
+    ``scene``: a ``Scene``, an ``Effect``, a list of effects, a scene name or TOML path, or a
+    callable ``force(x, v, dt)``. The stability guard runs the loop with zero force for its
+    first ``STABILITY_CHECK_AFTER_CYCLES`` cycles, judges the scene at the loop's rate (the
+    set ``rate_hz`` if there is one and the loop keeps up with it, else the measured rate),
+    and then renders it (``stability`` "warn": render anyway and warn). ``record``: a ``.csv``
+    or ``.npz`` file written at the end (an existing file only with ``overwrite``). Failures of
+    the box or the link come back as the result's ``outcome`` and ``error``; a bug in a scene
+    re-raises after the box has been sent zeros.
+
+    ``rate_hz``: a fixed-rate servo (``host.pacing``): command k leaves at its deadline
+    t0 + k / rate_hz (the loop sleeps until shortly before it, then spins to it). A cycle
+    whose reply comes after the next deadline is an overrun; the loop then skips to the next
+    deadline still in the future and never sends early to catch up. The result reports
+    ``rate_set_hz``, ``overruns`` and the absolute ``period_error_us`` percentiles, and a
+    recording the signed ``period_error_us`` of every cycle. None (the default):
+    free-running, each command leaves as soon as the previous reply has been computed.
+
+    ``controller``: ``"direct"`` (the default) renders the scene's force at the tip;
+    ``"impedance"``, ``"two-channel"`` and ``"four-channel"`` (a device with a hand-force
+    observer and a dynamic model: the twin pantograph) shape the device to the target tool
+    by interface control and render the scene on a virtual slave block, fed straight back or
+    through Lawrence's teleoperation architecture (``host.control.teleop``), with gains,
+    target and slave from the teleoperation file ``teleop`` (None: the shipped one, the
+    planar-environment paper's values).
+
+    ``realtime_priority``: run the loop's thread under Linux's SCHED_FIFO at this priority
+    (1-99; ``runtime.realtime``) for the run, so that no normal thread, the kernel's
+    included, takes its CPU between a reply and the next command; the policy it had is given
+    back at the end. Refused (a ``RealtimeError``, before the run) where the system does not
+    allow it (not root, no CAP_SYS_NICE, no rtprio limit) and with a driver that spins
+    (busy-poll), which would take its core from everything else. None (the default): the
+    normal policy.
+    """
+    from host.control.teleop import check_controller, make_law
+
+    rate_hz = check_rate(rate_hz)
+    realtime = check_realtime_priority(realtime_priority)
+    if realtime is not None and dev.driver.spins:
+        raise spinning_refusal("realtime_priority", f"the {dev.driver_name} driver")
+    check_realtime_allowed(realtime)
+    check_controller(controller)
+    if duration_s is not None:
+        duration_s = positive_seconds(duration_s, "duration_s")
+    if stability not in ("refuse", "warn"):
+        raise ConfigurationError(f"stability must be refuse or warn, got {stability!r}")
+    built_scene = as_scene(scene, dev.model.scene_dim)
+    try:
+        law = make_law(controller, dev.model, built_scene, teleop, rate_hz)
+    except DeviceError as exc:
+        raise ConfigurationError(str(exc)) from None
+    recorder = None
+    if record is not None:
+        from host.recorder import Recorder
+
+        recorder = Recorder(
+            Path(record),
+            metadata={
+                "device": dev.device_name,
+                "scene": built_scene.name,
+                "controller": controller,
+                "transport": dev.transport,
+                "rx_bytes": dev.rx.size,
+                "tx_bytes": dev.tx.size,
+                "rate_set_hz": "free-running" if rate_hz is None else f"{rate_hz:g}",
+                "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            },
+            overwrite=overwrite,
+        )
+    return Run(
+        dev,
+        built_scene,
+        duration_s=duration_s,
+        recorder=recorder,
+        stability=stability,
+        rate_hz=rate_hz,
+        law=law,
+        realtime_priority=realtime,
+        handle_signals=bool(handle_signals),
+    )

@@ -22,15 +22,16 @@ from __future__ import annotations
 
 import asyncio
 import contextlib
+import inspect
 import time
-from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from collections.abc import Callable, Coroutine, Generator
+from typing import TYPE_CHECKING, Any, Concatenate, Generic, ParamSpec, TypeVar
 
-from devices import DEFAULT_DEVICE, DeviceModel
+from devices import DeviceModel
 from host.controller import Controller
 from host.cycle import Command
 from host.drivers import Driver, make_driver
-from host.link import DEFAULT_MAX_CONSECUTIVE_LOSSES, DEFAULT_RESEND_TIMEOUT_S, LockStepCore
+from host.link import LockStepCore
 from host.management_client import ManagementClient
 from host.measured_torque import wall_experiment
 from host.options import LinkOptions, OptionError
@@ -39,15 +40,19 @@ from host.procedures.goto import goto, velocity_test
 from host.procedures.homing import home
 from host.rendering.scene import as_scene
 from host.results import DeviceState, RunResult
-from host.run import Run, box_fault
+from host.run import Run, box_fault, prepare_run
+from host.stats import LinkStats
 from host.telemetry import LoopSnapshot
 from protocol.codes import ErrorCode, FaultCode, SampleStatus
 from protocol.errors import ConfigurationError, HapticError, RemoteError
-from protocol.layouts import CONTROL_BASE_SIZE, SAMPLE_BASE_SIZE
+from protocol.layouts import PacketLayout
 from protocol.management import MODE_LOCKSTEP, HelloReply, Status
 
 if TYPE_CHECKING:
     from host.web.server import WebView
+
+P = ParamSpec("P")
+T = TypeVar("T")
 
 #: a pause between two ``step`` calls longer than this checks the box for a latched fault
 STEP_PAUSE_CHECK_S = 0.015
@@ -58,6 +63,40 @@ class DeviceMismatchError(HapticError):
     """The box drives another device than the one the host was given."""
 
     code = ErrorCode.BAD_VALUE
+
+
+def _running(
+    prepare: Callable[Concatenate[HapticDevice, P], Run],
+) -> Callable[Concatenate[HapticDevice, P], Coroutine[Any, Any, RunResult]]:
+    """``HapticDevice.run`` with the signature of ``prepare_run`` (written once, there)."""
+
+    async def run(dev: HapticDevice, /, *args: P.args, **kwargs: P.kwargs) -> RunResult:
+        return await dev.run_prepared(prepare(dev, *args, **kwargs))
+
+    # help() and inspect show prepare_run's arguments, with what run returns
+    run.__signature__ = inspect.signature(prepare).replace(  # type: ignore[attr-defined]
+        return_annotation="RunResult"
+    )
+    run.__doc__ = (
+        "Run the haptic loop over ``scene`` until ``duration_s`` is over, ``stop()`` is "
+        "called, or (with ``handle_signals``) Ctrl-C / SIGTERM, and return its ``RunResult``: "
+        "``prepare_run`` then ``run_prepared``; ``host.run.prepare_run`` says what each "
+        "argument does."
+    )
+    return run
+
+
+class _Option(Generic[T]):
+    """A read-only attribute of the session that is its options' ``name``."""
+
+    __slots__ = ("name",)
+
+    def __init__(self, name: str) -> None:
+        self.name = name
+
+    def __get__(self, dev: HapticDevice | None, owner: type | None = None) -> T:
+        value: T = getattr(dev.options if dev is not None else LinkOptions, self.name)
+        return value
 
 
 class HapticDevice:
@@ -73,7 +112,7 @@ class HapticDevice:
         driver = options.driver
         if isinstance(driver, str):
             self._driver: Driver = make_driver(
-                driver, options.transport, options.host, options.port
+                driver, options.transport, options.host, options.port, options.driver_options
             )
             self.driver_name = driver
         else:
@@ -99,72 +138,34 @@ class HapticDevice:
         #: the live browser view (``host.web.serve``), served while the device is open
         self.web: WebView | None = None
 
-    # ---- what the options say -------------------------------------------------------------
+    # ---- what the options say (``dev.options`` holds them all) ----------------------------
 
-    @property
-    def model(self) -> DeviceModel:
-        return self.options.model
-
-    @property
-    def host(self) -> str:
-        return self.options.host
-
-    @property
-    def port(self) -> int:
-        return self.options.port
-
-    @property
-    def mgmt_port(self) -> int:
-        return self.options.mgmt_port
-
-    @property
-    def transport(self) -> str:
-        return self.options.transport
-
-    @property
-    def rx(self):
-        return self.options.rx
-
-    @property
-    def tx(self):
-        return self.options.tx
-
-    @property
-    def raw(self) -> bool:
-        return self.options.raw
-
-    @property
-    def connect_timeout_s(self) -> float:
-        return self.options.connect_timeout_s
-
-    @property
-    def gravity_compensation(self) -> bool:
-        return self.options.gravity_compensation
-
-    @property
-    def torque_limits(self) -> tuple[float, ...] | None:
-        return self.options.torque_limits
-
-    @property
-    def motor_torque_limits(self) -> tuple[float, ...]:
-        return self.options.motor_torque_limits
-
-    @property
-    def joint_units(self) -> tuple[str, ...]:
-        return self.options.joint_units
-
-    @property
-    def address(self) -> str:
-        return self.options.address
-
-    @property
-    def device_name(self) -> str:
-        return self.options.device_name
+    model = _Option[DeviceModel]("model")
+    host = _Option[str]("host")
+    port = _Option[int]("port")
+    mgmt_port = _Option[int]("management_port")
+    transport = _Option[str]("transport")
+    rx = _Option[PacketLayout]("rx")
+    tx = _Option[PacketLayout]("tx")
+    raw = _Option[bool]("raw")
+    connect_timeout_s = _Option[float]("connect_timeout_s")
+    gravity_compensation = _Option[bool]("gravity_compensation")
+    torque_limits = _Option["tuple[float, ...] | None"]("torque_limits")
+    motor_torque_limits = _Option["tuple[float, ...]"]("motor_torque_limits")
+    joint_units = _Option["tuple[str, ...]"]("joint_units")
+    address = _Option[str]("address")
+    device_name = _Option[str]("device_name")
 
     @property
     def driver(self) -> Driver:
         """The driver that moves the core's bytes (``host.drivers``)."""
         return self._driver
+
+    @property
+    def link_stats(self) -> LinkStats | None:
+        """The link's statistics of the run in progress or the last one (None before the
+        device is opened)."""
+        return None if self._core is None else self._core.stats
 
     @property
     def running(self) -> bool:
@@ -176,10 +177,10 @@ class HapticDevice:
         await self.open()
         return self
 
-    async def __aexit__(self, *exc_info) -> None:
+    async def __aexit__(self, *exc_info: object) -> None:
         await self.close()
 
-    def __await__(self):
+    def __await__(self) -> Generator[Any, None, HapticDevice]:
         """``dev = await host.connect(...)`` opens the device (close it with ``close()``)."""
         return self._open_and_return().__await__()
 
@@ -207,17 +208,17 @@ class HapticDevice:
             )
             if not o.raw:
                 self.box = await ManagementClient.connect(
-                    o.host, o.mgmt_port, timeout_s=timeout, hint=RAW_HINT
+                    o.host, o.management_port, timeout_s=timeout, hint=RAW_HINT
                 )
                 self.hello = await self.box.hello("host")
                 self._check_device(self.hello)
-                await self.box.claim(data_port=self._driver.local_port, secret=o.secret)
+                await self.box.claim(data_port=self._driver.local_port, secret=o.secret_bytes)
                 await self.box.configure(rx_bytes=o.rx.size, tx_bytes=o.tx.size, mode=MODE_LOCKSTEP)
                 await self.clear_latched_fault("before the run")
-            if o.web is not None:
+            if o.web_address is not None:
                 from host.web import serve
 
-                self.web = serve(self, *o.web)
+                self.web = serve(self, *o.web_address)
         except BaseException:
             await self._teardown(send_zeros=False)
             raise
@@ -331,72 +332,21 @@ class HapticDevice:
 
     # ---- the loop the framework owns ------------------------------------------------------------
 
-    async def run(
-        self,
-        scene: Any = "wall",
-        *,
-        duration_s: float | None = None,
-        record: str | Path | None = None,
-        overwrite: bool = False,
-        stability: str = "refuse",
-        handle_signals: bool = True,
-        rate_hz: float | None = None,
-        controller: str = "direct",
-        teleop: Any = None,
-        realtime_priority: int | None = None,
-    ) -> RunResult:
-        """Run the haptic loop over ``scene`` until ``duration_s`` is over, ``stop()`` is
-        called, or (with ``handle_signals``) Ctrl-C / SIGTERM: ``prepare_run`` then
-        ``run_prepared``. ``host.run.Run`` says what each argument does."""
-        run = self.prepare_run(
-            scene,
-            duration_s=duration_s,
-            record=record,
-            overwrite=overwrite,
-            stability=stability,
-            rate_hz=rate_hz,
-            controller=controller,
-            teleop=teleop,
-            realtime_priority=realtime_priority,
-        )
-        return await self.run_prepared(run, handle_signals=handle_signals)
+    #: ``prepare_run(scene, *, duration_s=..., ...)``: a run checked and built, not started
+    #: (``host.run.prepare_run`` says what each argument does); the command line refuses a bad
+    #: request this way before it connects
+    prepare_run = prepare_run
+    #: ``await run(scene, *, duration_s=..., record=..., rate_hz=..., ...)``: the same
+    #: arguments, and the run's ``RunResult`` (``prepare_run`` then ``run_prepared``)
+    run = _running(prepare_run)
 
-    def prepare_run(
-        self,
-        scene: Any = "wall",
-        *,
-        duration_s: float | None = None,
-        record: str | Path | None = None,
-        overwrite: bool = False,
-        stability: str = "refuse",
-        rate_hz: float | None = None,
-        controller: str = "direct",
-        teleop: Any = None,
-        realtime_priority: int | None = None,
-    ) -> Run:
-        """A run with these arguments, checked and built but not started (nothing is sent;
-        the device need not be open yet): the command line refuses a bad request this way
-        before it connects."""
-        return Run.prepare(
-            self,
-            scene,
-            duration_s=duration_s,
-            record=record,
-            overwrite=overwrite,
-            stability=stability,
-            rate_hz=rate_hz,
-            controller=controller,
-            teleop=teleop,
-            realtime_priority=realtime_priority,
-        )
-
-    async def run_prepared(self, run: Run, *, handle_signals: bool = True) -> RunResult:
+    async def run_prepared(self, run: Run) -> RunResult:
         """Run what ``prepare_run`` built (once)."""
         core = self._check_open("run")
         self._stepping = False
         self.current_run = self.last_run = run
         try:
-            return await run.go(core, handle_signals=handle_signals)
+            return await run.go(core)
         finally:
             self.current_run = None
 
@@ -518,60 +468,27 @@ class HapticDevice:
         )
 
 
-def connect(
-    das: str,
-    *,
-    device: str | Path | DeviceModel = DEFAULT_DEVICE,
-    transport: str = "udp",
-    driver: str | Driver = "asyncio",
-    rx_bytes: int = SAMPLE_BASE_SIZE,
-    tx_bytes: int = CONTROL_BASE_SIZE,
-    raw: bool = False,
-    mgmt_port: int | None = None,
-    torque_limit_nm: float | None = None,
-    connect_timeout_s: float = 1.0,
-    resend_timeout_s: float = DEFAULT_RESEND_TIMEOUT_S,
-    max_consecutive_losses: int = DEFAULT_MAX_CONSECUTIVE_LOSSES,
-    check_device: bool = True,
-    secret: bytes | str | None = None,
-    web: bool | int | str | None = None,
-    gravity_compensation: bool | None = None,
-) -> HapticDevice:
-    """A ``HapticDevice`` for the box at ``das`` ("HOST:PORT", its data port), opened by
-    ``async with`` (or ``await``). ``device``: a name, a TOML path or a ``DeviceModel``;
-    ``transport`` "udp" or "tcp"; ``driver`` "asyncio" or "busy-poll", a registered name, or
-    a built ``Driver`` for this box; ``rx_bytes``/``tx_bytes`` the packet sizes; ``raw`` for a
-    box without a management channel; ``mgmt_port`` default the data port + 1;
-    ``torque_limit_nm`` per motor (default the device's); ``connect_timeout_s`` for every
-    answer while opening; ``resend_timeout_s`` the resend timeout's upper bound and
-    ``max_consecutive_losses`` the losses in a row that end a run (``host.link``);
-    ``check_device`` refuse a box of another device; ``secret`` the box's shared secret;
-    ``web``: serve the live browser view while the device is open (True: 127.0.0.1:8765; a
-    port, 0 for any free one; or ``"HOST:PORT"``), at ``dev.web_url`` (``docs/web.md``;
-    ``host.web.serve(dev)`` serves it for any open device); ``gravity_compensation`` add the
-    device's gravity torques to the rendered force's torques (default: on for a device that
-    carries its weight, HIPHAD). Every argument is checked here (``LinkOptions.build``): a
-    bad one is an ``OptionError`` naming it."""
-    return HapticDevice(
-        LinkOptions.build(
-            das,
-            device=device,
-            transport=transport,
-            driver=driver,
-            rx_bytes=rx_bytes,
-            tx_bytes=tx_bytes,
-            raw=raw,
-            mgmt_port=mgmt_port,
-            torque_limit_nm=torque_limit_nm,
-            connect_timeout_s=connect_timeout_s,
-            resend_timeout_s=resend_timeout_s,
-            max_consecutive_losses=max_consecutive_losses,
-            check_device=check_device,
-            secret=secret,
-            web=web,
-            gravity_compensation=gravity_compensation,
-        )
+def _connecting(options: Callable[P, LinkOptions]) -> Callable[P, HapticDevice]:
+    """``connect`` with the signature of ``LinkOptions`` (written once, there)."""
+
+    def connect(*args: P.args, **kwargs: P.kwargs) -> HapticDevice:
+        return HapticDevice(options(*args, **kwargs))
+
+    # help() and inspect show LinkOptions's arguments, with what connect returns
+    connect.__signature__ = inspect.signature(options).replace(  # type: ignore[attr-defined]
+        return_annotation="HapticDevice"
     )
+    connect.__doc__ = (
+        'A ``HapticDevice`` for the box at ``das`` ("HOST:PORT", its data port), opened by '
+        "``async with`` (or ``await``); the arguments are ``LinkOptions``'s, each checked here "
+        "(a bad one is an ``OptionError`` naming it). ``host.web.serve(dev)`` serves the live "
+        "view for any open device; ``web=`` does it for the whole session."
+    )
+    return connect
+
+
+#: ``host.connect(das, *, device=..., transport=..., ...)``: see ``LinkOptions``
+connect = _connecting(LinkOptions)
 
 
 __all__ = ["DeviceMismatchError", "HapticDevice", "OptionError", "connect"]

@@ -11,6 +11,7 @@ code that knows them from this module.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Any
 
 # re-exported: the format's columns and units, in the order the controller's rows have
 from runtime.recording import RECORD_COLUMNS as RECORD_COLUMNS
@@ -81,4 +82,4 @@ class LoopSnapshot:
     slave: tuple[float, ...] = ()
     #: what the live view draws beside the device, each {"kind", "points" (m), "label", ...}:
     #: a controller's slave block, say
-    objects: tuple[dict, ...] = ()
+    objects: tuple[dict[str, Any], ...] = ()

@@ -30,6 +30,8 @@ import asyncio
 import socket
 import time
 from asyncio import TimerHandle
+from collections.abc import Callable
+from typing import cast
 
 from host.link import LockStepCore
 from protocol.errors import HapticError, HapticTimeoutError, LinkLostError
@@ -62,13 +64,13 @@ class _UdpProtocol(asyncio.DatagramProtocol):
     def __init__(self, link: DataLink) -> None:
         self.link = link
 
-    def datagram_received(self, data: bytes, addr) -> None:
+    def datagram_received(self, data: bytes, addr: object) -> None:
         self.link._on_bytes(data)
 
     def error_received(self, exc: Exception) -> None:
         self.link._on_error(exc)
 
-    def connection_lost(self, exc) -> None:
+    def connection_lost(self, exc: Exception | None) -> None:
         if exc is not None:
             self.link._on_error(exc)
 
@@ -85,7 +87,7 @@ class _TcpProtocol(asyncio.Protocol):
         for frame in frames.feed(data):
             link._on_bytes(frame)
 
-    def connection_lost(self, exc) -> None:
+    def connection_lost(self, exc: Exception | None) -> None:
         self.link._on_error(exc or ConnectionResetError("the box closed the connection"))
 
 
@@ -103,8 +105,9 @@ class DataLink:
         self.local_port: int | None = None
         self.frames: FrameReassembler | None = None
         self._core: LockStepCore | None = None
-        self._done: asyncio.Future | None = None
-        self._send = None
+        self._done: asyncio.Future[None] | None = None
+        #: the socket's send (``sendto`` or ``write``), set by ``connect`` before any send
+        self._send = cast("Callable[[bytes], object]", None)
         self._stepping = False
         self._loop: asyncio.AbstractEventLoop | None = None
         self._timer: TimerHandle | None = None
@@ -124,20 +127,23 @@ class DataLink:
     async def connect(self, timeout_s: float = 1.0) -> None:
         loop = asyncio.get_running_loop()
         try:
+            transport: asyncio.BaseTransport
             if self.kind == "udp":
-                transport, _ = await loop.create_datagram_endpoint(
+                udp, _ = await loop.create_datagram_endpoint(
                     lambda: _UdpProtocol(self), remote_addr=(self.host, self.port)
                 )
-                self._send = transport.sendto
+                self._send = udp.sendto
+                transport = udp
             else:
-                transport, _ = await asyncio.wait_for(
+                tcp, _ = await asyncio.wait_for(
                     loop.create_connection(lambda: _TcpProtocol(self), self.host, self.port),
                     timeout_s,
                 )
-                sock = transport.get_extra_info("socket")
+                sock = tcp.get_extra_info("socket")
                 if sock is not None:
                     sock.setsockopt(socket.IPPROTO_TCP, socket.TCP_NODELAY, 1)
-                self._send = transport.write
+                self._send = tcp.write
+                transport = tcp
         except OSError as exc:  # TimeoutError included
             raise connect_error(self.kind, self.address, exc, timeout_s) from None
         self.transport = transport
@@ -170,6 +176,7 @@ class DataLink:
             return  # the run is over
         wait = core.wake_at - clock()
         if wait > LOOP_WAIT_S:
+            assert self._loop is not None  # run() sets it before anything paces
             self._pace_handle = self._loop.call_later(wait - 2 * TIMER_GRAIN_S, self._pace, core)
             return
         if wait > 0.0:
@@ -202,6 +209,7 @@ class DataLink:
         if delay < TIMER_GRAIN_S:
             delay = TIMER_GRAIN_S
         self._timer_at = now + delay
+        assert self._loop is not None  # run() and exchange() set it before anything is sent
         self._timer = self._loop.call_later(delay, self._on_timer, core)
 
     def _on_kernel_timer(self) -> None:

@@ -30,7 +30,7 @@ from __future__ import annotations
 import math
 import struct
 from dataclasses import dataclass
-from typing import Literal
+from typing import Any, Literal
 
 from protocol.errors import LocalProtocolError, PacketSizeError
 
@@ -203,7 +203,7 @@ class PacketLayout:
         i = self._field_index[name]
         return sum(f.size for f in self.fields[:i])
 
-    def unpack(self, buf: bytes | bytearray | memoryview) -> tuple:
+    def unpack(self, buf: bytes | bytearray | memoryview) -> tuple[Any, ...]:
         """Flat field values of a buffer of exactly ``size`` bytes."""
         try:
             return self._unpack(buf)
@@ -216,6 +216,7 @@ class PacketLayout:
 
     def encode(self, value: EncoderSample | MotorCommand) -> bytes:
         """Pack a typed value, checking every field; absent optional fields become 0."""
+        flat: tuple[float | None, ...]
         if self.kind == "sample":
             if not isinstance(value, EncoderSample):
                 raise LocalProtocolError(f"sample layout cannot encode {type(value).__name__}")

@@ -212,7 +212,7 @@ class _Reading(threading.local):
 _reading = _Reading()
 
 
-class _Wire(Strict, kw_only=False):
+class _Wire(Strict, frozen=True, kw_only=False):
     """A value of the management channel: a frozen ``msgspec.Struct`` (unknown keys refused)
     whose fields are checked by ``protocol.schema.convert`` both when it is decoded
     (``from_wire``) and when it is built in code, with the same messages."""
@@ -291,7 +291,7 @@ def _converts(value: Any, tp: Any) -> bool:
     return True
 
 
-class Fault(_Wire):
+class Fault(_Wire, frozen=True):
     """A latched fault: why the outputs went to zero, and when (box uptime, s)."""
 
     code: int
@@ -307,22 +307,22 @@ class Fault(_Wire):
         return FaultCode(self.code)
 
 
-class Message(_Wire):
+class Message(_Wire, frozen=True):
     """Base of every management message."""
 
 
-class Request(Message):
+class Request(Message, frozen=True):
     """A message the host sends."""
 
 
-class Response(Message):
+class Response(Message, frozen=True):
     """A message the box sends."""
 
 
 # ---- requests ------------------------------------------------------------------------------
 
 
-class Hello(Request):
+class Hello(Request, frozen=True):
     """Opens the conversation; the box checks the version (``check_version``)."""
 
     TYPE: ClassVar[str] = "hello"
@@ -330,7 +330,7 @@ class Hello(Request):
     client: str = "host"
 
 
-class Configure(Request):
+class Configure(Request, frozen=True):
     """Changes the real-time settings; a field left ``None`` keeps its value. Needs ownership.
 
     ``rx_bytes`` is the sample size the host receives, ``tx_bytes`` the command size it sends
@@ -370,7 +370,7 @@ class Configure(Request):
             )
 
 
-class Claim(Request):
+class Claim(Request, frozen=True):
     """Become the box's owner (the only host whose commands it obeys). ``data_port`` is the
     local port of the host's data socket: only packets from that port (at the management
     connection's address) are then obeyed. Without it, the first data sender after the claim
@@ -383,7 +383,7 @@ class Claim(Request):
     mac: str | None = None
 
 
-class Release(Request):
+class Release(Request, frozen=True):
     """Stop owning the box; its outputs go to zero and it returns to its start-up settings
     (packet sizes, mode, stream rate, watchdog timeout, current limits), as it also does when
     the owner's management connection closes."""
@@ -391,32 +391,32 @@ class Release(Request):
     TYPE: ClassVar[str] = "release"
 
 
-class ResetCounters(Request):
+class ResetCounters(Request, frozen=True):
     """Zero the four encoder counters (the board's push-button). Needs ownership."""
 
     TYPE: ClassVar[str] = "reset_counters"
 
 
-class ReadAdc(Request):
+class ReadAdc(Request, frozen=True):
     """Read every MAX1203 channel now."""
 
     TYPE: ClassVar[str] = "read_adc"
 
 
-class GetStatus(Request):
+class GetStatus(Request, frozen=True):
     """Fault state, currents, packet counters, uptime."""
 
     TYPE: ClassVar[str] = "status"
 
 
-class ClearFault(Request):
+class ClearFault(Request, frozen=True):
     """Leave a latched fault; refused (CANNOT_CLEAR) while the last command is not zero, so
     that leaving a fault never makes a torque step. Needs ownership."""
 
     TYPE: ClassVar[str] = "clear_fault"
 
 
-class Stop(Request):
+class Stop(Request, frozen=True):
     """Zero every output now and latch STOP_REQUESTED."""
 
     TYPE: ClassVar[str] = "stop"
@@ -425,7 +425,7 @@ class Stop(Request):
 # ---- responses -----------------------------------------------------------------------------
 
 
-class HelloReply(Response):
+class HelloReply(Response, frozen=True):
     """The box's answer to a compatible hello. ``device`` names the device the box drives
     (the ``name`` of its parameter table, e.g. "spbs"), or is None for a box that does not
     know it; a box that omits the field decodes to None. ``nonce``: None for a box without a
@@ -448,7 +448,7 @@ class HelloReply(Response):
             )
 
 
-class Configured(Response):
+class Configured(Response, frozen=True):
     """The complete configuration in force after a configure request."""
 
     TYPE: ClassVar[str] = "configured"
@@ -460,14 +460,14 @@ class Configured(Response):
     current_limit_a: tuple[float, ...]
 
 
-class Ack(Response):
+class Ack(Response, frozen=True):
     """A request without a payload of its own succeeded; ``request`` names it."""
 
     TYPE: ClassVar[str] = "ack"
     request: str = ""
 
 
-class AdcReading(Response):
+class AdcReading(Response, frozen=True):
     """Every ADC channel as its 12-bit code and in volts (0-5 V)."""
 
     TYPE: ClassVar[str] = "adc"
@@ -475,7 +475,7 @@ class AdcReading(Response):
     volts: tuple[float, ...]
 
 
-class Status(Response):
+class Status(Response, frozen=True):
     """The box's state. ``fault`` is None when the outputs are enabled. Currents in A per
     channel: what was commanded (after the DAC) and what the amplifiers deliver (after the
     limits). ``counters`` has the keys of ``COUNTER_NAMES`` (the data port),
@@ -497,7 +497,7 @@ class Status(Response):
     plant: dict[str, float] = msgspec.field(default_factory=dict)
 
 
-class ErrorReply(Response):
+class ErrorReply(Response, frozen=True):
     """A refused or malformed request: an ``ErrorCode`` and a message a person can act on."""
 
     TYPE: ClassVar[str] = "error"

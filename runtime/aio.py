@@ -41,7 +41,7 @@ def stop_on_signals(stop: Callable[[], object], *, enabled: bool = True) -> Iter
     the running loop instead of raising; the handlers are removed on leaving. Where the loop
     cannot take signal handlers (not the main thread, Windows) nothing is installed."""
     loop = asyncio.get_running_loop()
-    installed: list[int] = []
+    installed: list[signal.Signals] = []
     if enabled:
         for sig in (signal.SIGINT, signal.SIGTERM):
             with contextlib.suppress(NotImplementedError, RuntimeError, ValueError):

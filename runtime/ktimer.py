@@ -29,7 +29,7 @@ _TFD_CLOEXEC = getattr(os, "O_CLOEXEC", 0o2000000)
 _TFD_TIMER_ABSTIME = 1
 
 
-def _timerfd_functions():
+def _timerfd_functions() -> tuple[Callable[..., int], Callable[..., int]] | None:
     """``(timerfd_create, timerfd_settime)`` of the C library, or None."""
     if not sys.platform.startswith("linux"):
         return None

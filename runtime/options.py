@@ -5,7 +5,7 @@ once."""
 from __future__ import annotations
 
 import argparse
-from typing import Any, Literal
+from typing import Any, Literal, cast
 
 from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_BASE_SIZE, CONTROL_SIZES, SAMPLE_BASE_SIZE, SAMPLE_SIZES
@@ -20,7 +20,7 @@ def check_transport(value: Any, what: str = "transport") -> Transport:
     """``value`` if it is "udp" or "tcp"; a ConfigurationError naming ``what`` otherwise."""
     if value not in TRANSPORTS:
         raise ConfigurationError(f"{what} must be udp or tcp, got {value!r}")
-    return value
+    return cast(Transport, value)
 
 
 def check_port(number: Any, what: str, *, allow_zero: bool = False) -> int:
@@ -35,7 +35,9 @@ def check_port(number: Any, what: str, *, allow_zero: bool = False) -> int:
     return number
 
 
-def add_packet_size_arguments(parser: argparse.ArgumentParser, *, rx_help: str, tx_help: str):
+def add_packet_size_arguments(
+    parser: argparse.ArgumentParser, *, rx_help: str, tx_help: str
+) -> None:
     """``--rx-bytes`` (the sample size) and ``--tx-bytes`` (the command size), defaulting to
     the SPBS paper's base packets and limited to the sizes ``protocol.layouts`` defines."""
     parser.add_argument(

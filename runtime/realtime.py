@@ -22,6 +22,7 @@ import contextlib
 import gc
 import os
 from collections.abc import Iterator
+from typing import overload
 
 from protocol.errors import ConfigurationError
 
@@ -36,6 +37,12 @@ class RealtimeError(ConfigurationError):
     """The real-time priority asked for is invalid or refused by the system."""
 
 
+@overload
+def check_realtime_priority(priority: None, what: str = ...) -> None: ...
+@overload
+def check_realtime_priority(priority: int, what: str = ...) -> int: ...
+@overload
+def check_realtime_priority(priority: object, what: str = ...) -> int | None: ...
 def check_realtime_priority(priority: object, what: str = "realtime_priority") -> int | None:
     """``priority`` as an int in 1..99, or None (the normal policy); RealtimeError otherwise."""
     if priority is None:

@@ -32,7 +32,7 @@ import zipfile
 import zlib
 from collections.abc import Iterable, Mapping
 from pathlib import Path
-from typing import Any
+from typing import IO, Any
 
 import numpy as np
 
@@ -232,11 +232,12 @@ def write_recording(
     try:
         with open(tmp, "wb") as f:
             if path.suffix.lower() == ".npz":
+                entries: dict[str, Any] = dict(zip(names, arrays, strict=True))
                 np.savez(
                     f,
                     __columns__=np.array(names, dtype=str),
                     __metadata__=np.array(json.dumps(meta)),
-                    **dict(zip(names, arrays, strict=True)),
+                    **entries,
                 )
             else:
                 _write_csv(f, names, arrays, meta)
@@ -271,7 +272,9 @@ def _rename_no_clobber(tmp: Path, path: Path) -> None:
         os.replace(tmp, path)
 
 
-def _write_csv(f, names: tuple[str, ...], arrays: list[np.ndarray], meta: dict[str, str]) -> None:
+def _write_csv(
+    f: IO[bytes], names: tuple[str, ...], arrays: list[np.ndarray], meta: dict[str, str]
+) -> None:
     head = "".join(f"# {key}: {value}\n" for key, value in meta.items())
     f.write((head + ",".join(names) + "\n").encode())
     if not arrays or arrays[0].size == 0:
@@ -387,7 +390,7 @@ def _explain_bad_csv(path: Path, body: list[str], first_line_no: int, n_cols: in
     return f"{path}: garbled below the header"
 
 
-def _member(z, name: str, path: Path) -> np.ndarray:
+def _member(z: np.lib.npyio.NpzFile, name: str, path: Path) -> np.ndarray:
     """One array of an open .npz (an entry that is not an .npy array comes back as bytes)."""
     value = z[name]
     if not isinstance(value, np.ndarray):

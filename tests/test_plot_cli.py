@@ -153,8 +153,14 @@ def test_bad_outputs_are_one_line_exit_2(tmp_path: Path, name: str, fragment: st
 # -- in-process: cheaper paths of the same command ---------------------------------------------
 
 
-def args_for(file: Path, output: Path | None = None, **kw) -> argparse.Namespace:
-    return argparse.Namespace(file=file, output=output, title=None, dpi=50, **kw)
+def args_for(file: Path, output: Path | None = None) -> argparse.Namespace:
+    """The arguments as the command's own parser makes them."""
+    from host.commands import plot
+
+    parser = argparse.ArgumentParser()
+    plot.add_arguments(parser)
+    out = [] if output is None else ["-o", str(output)]
+    return parser.parse_args([str(file), *out, "--dpi", "50"])
 
 
 def test_default_output_is_the_recording_name_with_png(tmp_path: Path, capsys) -> None:

@@ -16,7 +16,7 @@ from devices.base import DeviceError
 from host.cli import CliError
 from host.commands.common import add_das_arguments, secret_from_args
 from host.control.teleop import CONTROLLERS, DEFAULT_CONTROLLER
-from host.drivers import available_drivers
+from host.drivers import add_driver_arguments, driver_options
 from host.options import OptionError
 from host.rendering.errors import SceneError
 from host.results import RunResult
@@ -110,10 +110,8 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
         help="if the scene is too stiff for the measured loop rate: stop the run "
         "(refuse, default) or only warn",
     )
-    p.add_argument(
-        "--driver",
-        choices=available_drivers(),
-        default="asyncio",
+    add_driver_arguments(
+        p,
         help="asyncio event loop (default), or busy-poll: a thread spinning on a non-blocking "
         "socket (lower latency, one core at 100%%)",
     )
@@ -177,6 +175,7 @@ FLAGS = {
     "transport": "--transport",
     "device": "--device",
     "driver": "--driver",
+    "driver_options": "--driver",
     "rx_bytes": "--rx-bytes",
     "tx_bytes": "--tx-bytes",
     "torque_limit_nm": "--torque-limit",
@@ -211,6 +210,7 @@ def connect_from_args(args: argparse.Namespace, das: str | None = None) -> Hapti
             device=args.device,
             transport=args.transport,
             driver=args.driver,
+            driver_options=driver_options(args),
             rx_bytes=args.rx_bytes,
             tx_bytes=args.tx_bytes,
             raw=args.raw,

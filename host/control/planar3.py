@@ -136,7 +136,7 @@ class JointVelocityController:
         self.model = model
         self.gains = tuple(paper_velocity_gains(model) if gains is None else gains)
         if len(self.gains) != model.n_joints:
-            raise ConfigurationError(f"need {model.n_joints} velocity gains, got {len(gains)}")
+            raise ConfigurationError(f"need {model.n_joints} velocity gains, got {len(self.gains)}")
         self.pid = PidBank(self.gains)
         self.feedforward = feedforward
         self.smoothing_rad_s = smoothing_rad_s

@@ -57,14 +57,14 @@ LAW_COLUMNS = ("slave_x", "slave_y", "slave_rz", "env_fx", "env_fy", "env_mz")
 CompensatorPair = tuple[Finite, Finite]
 
 
-class TargetTable(Strict):
+class TargetTable(Strict, frozen=True):
     """``[target]``: the tool the interface controller makes the device feel like."""
 
     mass_kg: Positive
     inertia_kgm2: Positive
 
 
-class SlaveSettings(Strict):
+class SlaveSettings(Strict, frozen=True):
     """``[slave]``: the virtual slave block (m, kg, kg*m^2) and its fixed step (s; 0: the
     loop's)."""
 
@@ -75,7 +75,7 @@ class SlaveSettings(Strict):
     step_s: NonNegative = 0.0
 
 
-class AxisTable(Strict):
+class AxisTable(Strict, frozen=True):
     """``[ARCHITECTURE.AXIS]``: one axis' channels (``host.control.lawrence``)."""
 
     cm: CompensatorPair = (0.0, 0.0)
@@ -102,7 +102,7 @@ class AxisTable(Strict):
         )
 
 
-class ArchitectureTable(Strict):
+class ArchitectureTable(Strict, frozen=True):
     """``[two_channel.*]`` or ``[four_channel.*]``: the gains per axis; x like y unless
     given."""
 
@@ -115,7 +115,7 @@ class ArchitectureTable(Strict):
         return (y if self.x is None else self.x.gains(), y, self.alpha.gains())
 
 
-class TeleopFile(Strict):
+class TeleopFile(Strict, frozen=True):
     """A teleoperation file (``params/planar_teleop.toml``)."""
 
     target: TargetTable

@@ -301,6 +301,7 @@ class EdgeCollector:
 
     def _edge(self, q1: float, q5: float) -> None:
         cfg = self.settings
+        assert self.rough_offsets_rad is not None  # set when the corner phase ended
         r1, r5 = self.rough_offsets_rad
         try:
             tip = self.links.tip(q1 + r1, q5 + r5)
@@ -514,7 +515,7 @@ def fit_edges(
     # step; the whole set's gradient J^T r is zero there, so leaving out group g moves the
     # offsets by (J^T J - J_g^T J_g)^-1 J_g^T r_g): sub-count moves of a nearly linear problem
     jtj = jac.T @ jac
-    estimates = []
+    estimates: list[np.ndarray] = []
     start = 0
     for _, pts in groups:
         rows = slice(start, start + len(pts))
@@ -537,10 +538,10 @@ def fit_edges(
     mean_by_edge = {}
     points = {}
     for edge in EDGES:
-        sel = [i for i, name in enumerate(names) if name == edge]
-        points[edge] = len(sel)
-        if sel:
-            mean_by_edge[edge] = float(np.mean(r[sel]))
+        at_edge = [i for i, name in enumerate(names) if name == edge]
+        points[edge] = len(at_edge)
+        if at_edge:
+            mean_by_edge[edge] = float(np.mean(r[at_edge]))
     return EdgeFit(
         offsets_rad=(float(offsets[0]), float(offsets[1])),
         sigma_rad=sigma,
@@ -716,7 +717,7 @@ async def calibrate_edges(
                     model.links,
                     model.workspace,
                     collector.groups(),
-                    collector.rough_offsets_rad,
+                    collector.rough_offsets_rad,  # type: ignore[arg-type]  # the corner set it
                     min_group_points=collector.settings.min_points,
                 ),
             )
@@ -758,7 +759,8 @@ async def calibrate_edges(
         fit=fit,
         rough_offsets_rad=collector.rough_offsets_rad,
         counts_per_rad=tuple(1.0 / e.units_per_count for e in encoders[:2]),
-        old_offset_counts=tuple(int(e.offset_counts) for e in encoders[:2]),
+        # the five-bar's two encoders: a pair
+        old_offset_counts=tuple(int(e.offset_counts) for e in encoders[:2]),  # type: ignore[arg-type]
         complete=collector.done,
         traversals=progress.traversals,
         samples=collector.samples,

@@ -217,7 +217,10 @@ async def goto(
         goal_phi = plan_target(model, q, x, y, phi)
         control_phi = goal_phi is not None
         path = LinearPath(
-            start, (x, y, goal_phi if control_phi else start[2]), speed_m_s, angular_speed_rad_s
+            start,
+            (x, y, goal_phi if goal_phi is not None else start[2]),
+            speed_m_s,
+            angular_speed_rad_s,
         )
         return CascadeController(
             model, path, control_phi=control_phi, settings=settings, velocity=velocity
@@ -232,7 +235,7 @@ async def goto(
     t_start = state.t
     clock = _Clock(state.t, control_rate_hz)
     watch = _BoxWatch(device)
-    tau = ZERO
+    tau: tuple[float, ...] = ZERO
     in_tol_since: float | None = None
     reached = False
     cycles = 0
@@ -394,8 +397,8 @@ async def velocity_test(
                     done = await run.go(device, ctrl, control_rate_hz, watch, stop)
                     await _coast(device, rest_s, stop)
                     if done:
-                        if (m := run.result()) is not None:
-                            result.motors.append(m)
+                        if (found := run.result()) is not None:
+                            result.motors.append(found)
                         break
         finally:
             with contextlib.suppress(Exception):

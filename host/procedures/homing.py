@@ -31,7 +31,7 @@ import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, cast
 
 from devices.base import DeviceModel
 from devices.homing import Homing, HomingPhase
@@ -127,13 +127,17 @@ class HomingRun:
             raise ConfigurationError(f"hold_s must be a finite number >= 0, got {hold_s!r}")
         self.model = model
         self.hold_s = float(hold_s)
-        self.homing: Homing = model.homing()
+        # the Homable's members (check_homable), which DeviceModel does not declare
+        self.homing: Homing = model.homing()  # type: ignore[attr-defined]
         if phase_timeout_s is not None:  # the device file's [homing] phase_timeout_s otherwise
             if not (math.isfinite(phase_timeout_s) and phase_timeout_s > 0):
                 raise ConfigurationError(
                     f"phase_timeout_s must be a positive number of seconds, got {phase_timeout_s!r}"
                 )
-            config = dataclasses.replace(model.homing_config, phase_timeout_s=phase_timeout_s)
+            config = dataclasses.replace(
+                model.homing_config,  # type: ignore[attr-defined]  # a Homable's
+                phase_timeout_s=phase_timeout_s,
+            )
             self.homing = Homing(config, tuple(j.nominal_range for j in self.homing.joints))
         n = model.n_joints
         self._phases = tuple(j.phase for j in self.homing.joints)
@@ -173,7 +177,8 @@ class HomingRun:
         if cmd.done:
             if self._done_t is None:
                 self._done_t = t
-            middle = [j.middle for j in self.homing.joints]
+            # every joint is DONE, so each found its middle
+            middle = cast("list[float]", [j.middle for j in self.homing.joints])
             for i in range(n):
                 self._errors[i] = max(self._errors[i], abs(q[i] - middle[i]))
             if t - self._done_t >= self.hold_s:
@@ -191,7 +196,7 @@ class HomingRun:
                 "homing has not finished: phases " + ", ".join(p.name for p in self._phases)
             )
         result = self.homing.result()
-        rezeroed = self.model.rezeroed(result)
+        rezeroed = self.model.rezeroed(result)  # type: ignore[attr-defined]  # a Homable's
         offsets = tuple(int(e.offset_counts) for e in rezeroed.encoders)
         before = tuple(int(e.offset_counts) for e in self.model.encoders)
         return HomingReport(
@@ -211,7 +216,7 @@ class HomingRun:
     def rezeroed_model(self) -> DeviceModel:
         """The device model with the offsets homing found (after ``finished``)."""
         self.report()  # raises if there is nothing to rezero with
-        return self.model.rezeroed(self.homing.result())
+        return self.model.rezeroed(self.homing.result())  # type: ignore[attr-defined]  # ditto
 
 
 async def home(

@@ -259,7 +259,7 @@ class BodyContacts:
                 if at is None:
                     at = (px, py)
                     moving = (vx - w * ry, vy + w * rx)
-                f0, f1 = e.force(at, moving, dt)
+                f0, f1 = e.force(at, moving, dt)  # type: ignore[arg-type]  # set with at
                 if f0 or f1:
                     fx += f0
                     fy += f1

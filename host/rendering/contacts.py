@@ -139,7 +139,7 @@ class _Contact(Effect):
                 fr.damping_ns_per_m,
             )
         )
-        self._p3 = (0.0, 0.0, 0.0)  # friction integrator state, in the tangent plane
+        self._p3: tuple[float, ...] = (0.0, 0.0, 0.0)  # friction integrator state (tangent)
 
     def _out(self, f0: float, f1: float, f2: float) -> Vector:
         return (f0, f1) if self.dim == 2 else (f0, f1, f2)
@@ -218,7 +218,7 @@ class PlaneWall(_Contact):
         self._side = 0  # 0 free, +1 touching the front face, -1 touching the back face
         self._s_prev: float | None = None  # signed distance on the previous free cycle
         self._p3 = (0.0, 0.0, 0.0)
-        self._touch: tuple[tuple[float, ...], float] | None = None  # (tool, depth) in contact
+        self._touch: tuple[Sequence[float], float] | None = None  # (tool, depth) in contact
 
     @property
     def proxy(self) -> Vector | None:
@@ -418,8 +418,8 @@ class BoxContact(_ProxyContact):
             raise ParamError("min_m", f"must have {dim} components for a {dim}-D scene")
         super().__init__(params, dim, name)
         if dim == 2:
-            self._lo = (params.min_m[0], params.min_m[1], -math.inf)
-            self._hi = (params.max_m[0], params.max_m[1], math.inf)
+            self._lo: tuple[float, ...] = (params.min_m[0], params.min_m[1], -math.inf)
+            self._hi: tuple[float, ...] = (params.max_m[0], params.max_m[1], math.inf)
         else:
             self._lo, self._hi = tuple(params.min_m), tuple(params.max_m)
         self.reset()

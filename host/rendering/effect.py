@@ -115,7 +115,9 @@ class Region:
 
     @property
     def dim(self) -> int:
-        return len(self.min_m if self.min_m is not None else self.center_m)
+        shape = self.min_m if self.min_m is not None else self.center_m
+        assert shape is not None  # __post_init__ refuses a region without either
+        return len(shape)
 
     def contains_fn(self):
         """A fast ``contains(x) -> bool`` for the hot path."""

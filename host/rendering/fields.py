@@ -74,6 +74,7 @@ class SpringParams:
         if self.stiffness_matrix_n_per_m is not None:
             return self.stiffness_matrix_n_per_m
         dim, k = len(self.anchor_m), self.stiffness_n_per_m
+        assert k is not None  # __post_init__: exactly one of the two is given
         return tuple(tuple(k if i == j else 0.0 for j in range(dim)) for i in range(dim))
 
 

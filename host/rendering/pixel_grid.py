@@ -167,6 +167,7 @@ class PixelArea:
             require_finite_vector(self, "direction_ns_per_m", nonzero=True)
         else:
             self._require("normal")
+            assert self.normal is not None  # _require refuses None
             if tuple(float(c) for c in self.normal) not in _AXIS_NORMALS:
                 raise ParamError(
                     "normal", f"must be one of [1,0] [-1,0] [0,1] [0,-1], got {list(self.normal)}"
@@ -177,6 +178,8 @@ class PixelArea:
             else:
                 for key in ("stiffness_min_n_per_m", "stiffness_max_n_per_m", "roughness_m"):
                     self._require(key)
+                assert self.stiffness_min_n_per_m is not None  # _require refuses None
+                assert self.stiffness_max_n_per_m is not None
                 require_nonnegative(self, "stiffness_min_n_per_m", "roughness_m")
                 if not (
                     math.isfinite(self.stiffness_max_n_per_m)
@@ -284,7 +287,9 @@ def rasterise(params: PixelGridParams) -> tuple[np.ndarray, float]:
         (lx, ly), (hx, hy) = area.min_m, area.max_m
         mask = (X >= lx) & (X <= hx) & (Y >= ly) & (Y <= hy)
         kind = area.kind
+        # each kind's fields are there: PixelArea.__post_init__ required them
         if kind == "spring":
+            assert area.anchor_m is not None
             sp = SpringParams(
                 anchor_m=area.anchor_m,
                 stiffness_matrix_n_per_m=area.stiffness_matrix_n_per_m,
@@ -296,11 +301,14 @@ def rasterise(params: PixelGridParams) -> tuple[np.ndarray, float]:
             data[:, :, CH_FY] += np.where(mask, -(kyx * dx + kyy * dy), 0.0)
             drawn_k += np.where(mask, float(np.linalg.eigvalsh(np.array(sp.matrix())).max()), 0.0)
         elif kind == "damping":
+            assert area.k_damping_ns_per_m is not None
             data[:, :, CH_DAMPING] += np.where(mask, area.k_damping_ns_per_m, 0.0)
         elif kind == "facilitating":
+            assert area.direction_ns_per_m is not None
             data[:, :, CH_DX] += np.where(mask, area.direction_ns_per_m[0], 0.0)
             data[:, :, CH_DY] += np.where(mask, area.direction_ns_per_m[1], 0.0)
         else:
+            assert area.normal is not None
             nxn, nyn = area.normal
             # depth of each pixel centre behind the face the normal points out of
             if nxn > 0:
@@ -314,8 +322,10 @@ def rasterise(params: PixelGridParams) -> tuple[np.ndarray, float]:
             if kind == "rigid_wall":
                 k = np.full((nx, ny), area.stiffness_n_per_m)
             else:  # one random stiffness and recess per pixel column along the face
+                assert area.stiffness_min_n_per_m is not None
+                assert area.stiffness_max_n_per_m is not None and area.roughness_m is not None
                 rng = np.random.default_rng([params.seed, index])
-                n_along = nx if along == 0 else ny
+                n_along: int = nx if along == 0 else ny
                 k_col = rng.uniform(area.stiffness_min_n_per_m, area.stiffness_max_n_per_m, n_along)
                 h_col = rng.uniform(0.0, area.roughness_m, n_along)
                 k = k_col[:, None] if along == 0 else k_col[None, :]

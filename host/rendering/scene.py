@@ -60,7 +60,7 @@ class SceneLike(Protocol):
     def force(self, x: Sequence[float], v: Sequence[float], dt: float) -> Sequence[float]: ...
 
 
-class SceneFile(Strict):
+class SceneFile(Strict, frozen=True):
     """A scene file's top level (the module docstring); each ``[[effects]]`` table is read by
     ``build_effect``."""
 
@@ -313,7 +313,7 @@ def _describe(spec: object) -> str:
 def _check_dim(dim: object) -> int:
     if isinstance(dim, bool) or dim not in (2, 3):
         raise SceneError(f"the device's tip dimension must be 2 or 3, got {dim!r}")
-    return dim  # type: ignore[return-value]
+    return dim
 
 
 def as_scene(spec: object, dim: int) -> SceneLike:

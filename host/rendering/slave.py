@@ -33,7 +33,7 @@ import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import NamedTuple
+from typing import Any, NamedTuple
 
 from host.rendering.body_contact import BodyContacts, Wrench
 from host.rendering.errors import ParamError, SceneError
@@ -67,10 +67,10 @@ class SlaveStep(NamedTuple):
     touching: tuple[str, ...]  # the names of those effects, in the scene's order
 
 
-def _finite3(key: str, values: object, what: str) -> Pose:
+def _finite3(key: str, values: Any, what: str) -> Pose:
     """``values`` as three finite floats, or ParamError naming ``key``."""
     try:
-        a, b, c = values  # type: ignore[misc]
+        a, b, c = values
         out = (float(a), float(b), float(c))
     except (TypeError, ValueError):
         raise ParamError(key, f"must be 3 numbers ({what}), got {values!r}") from None

@@ -44,7 +44,7 @@ from __future__ import annotations
 import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
-from typing import Literal, Protocol, runtime_checkable
+from typing import Literal, Protocol, overload, runtime_checkable
 
 from host.rendering.effect import Effect
 from host.rendering.errors import SceneError
@@ -189,7 +189,11 @@ class StabilityReport(Sequence[StabilityFinding]):
     def __len__(self) -> int:
         return len(self.findings)
 
-    def __getitem__(self, index):  # type: ignore[override]
+    @overload
+    def __getitem__(self, index: int) -> StabilityFinding: ...
+    @overload
+    def __getitem__(self, index: slice) -> tuple[StabilityFinding, ...]: ...
+    def __getitem__(self, index: int | slice) -> StabilityFinding | tuple[StabilityFinding, ...]:
         return self.findings[index]
 
     def __iter__(self) -> Iterator[StabilityFinding]:

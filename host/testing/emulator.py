@@ -73,7 +73,9 @@ class EmulatorProcess:
 
     def _readline(self, deadline: float) -> str | None:
         result: list[str] = []
-        t = threading.Thread(target=lambda: result.append(self.proc.stdout.readline()))
+        assert self.proc is not None and self.proc.stdout is not None
+        stdout = self.proc.stdout
+        t = threading.Thread(target=lambda: result.append(stdout.readline()))
         t.daemon = True
         t.start()
         t.join(max(0.0, deadline - time.monotonic()))
@@ -82,6 +84,7 @@ class EmulatorProcess:
         return result[0]
 
     def _drain(self) -> None:
+        assert self.proc is not None and self.proc.stdout is not None
         for line in self.proc.stdout:
             self.output.append(line.rstrip())
 

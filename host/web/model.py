@@ -354,7 +354,7 @@ def scene_from_doc(doc: dict[str, Any], dim: int):
     return _load_text(doc_to_toml(doc), dim)
 
 
-def doc_from_toml(text: str, dim: int) -> dict[str, Any]:
+def doc_from_toml(text: object, dim: int) -> dict[str, Any]:
     """The doc of TOML scene text, after every check of a scene file (its pixel grid
     ``file``, if any, cannot be read from the page: give ``cells`` or ``areas``)."""
     if not isinstance(text, str):

@@ -181,6 +181,7 @@ def build(device: DeviceModel, params: PlantParams) -> MultibodySpec:
             guess["l1_theta5"] = -(t3 + t4)  # the platform does not turn (eq. (9)-(10))
     # platform frame: origin at P_15, axes the world's; W = P_15 + C_p (u2 + u3)
     tip_local = _lin((cp, _unit(1)), (cp, _unit(2)))
+    assert platform is not None  # limb 1 built it
     w.point_mass(platform, tip_local, ms["platform_kg"], radius_m=0.012)
     w.site(platform, "tip", tip_local)
     w.rod(platform, (0.0, 0.0, 0.0), tip_local, 0.0, radius_m=0.003)  # drawn only

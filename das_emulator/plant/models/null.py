@@ -21,6 +21,7 @@ def build(device: DeviceModel, params: PlantParams) -> MultibodySpec:
         w.actuated_joint(body, j, axis=axis, slide=True)
         w.point_mass(body, (0.0, 0.0, 0.0), carriage_kg)
         parent = body
+    assert parent is not None  # the three slides were built
     w.site(parent, "tip")
     spare = w.body(None, "spare", (0.0, -0.3, 0.0))
     w.actuated_joint(spare, 3, axis=(1.0, 0.0, 0.0), slide=True)

@@ -20,6 +20,8 @@ from __future__ import annotations
 
 import math
 import xml.etree.ElementTree as ET
+from collections.abc import Sequence
+from typing import Any
 
 from das_emulator.plant.mjcf import (
     LOOP_SOLIMP,
@@ -44,7 +46,7 @@ def add_five_bar(
     w: MjcfWriter,
     parent,
     prefix: str,
-    links_m: tuple[float, float, float, float, float],
+    links_m: Sequence[float],
     first_joint: int,
     masses: tuple[float, float],
     *,
@@ -167,8 +169,10 @@ def add_workspace_frame(
     for geom in w.root.iter("geom"):  # nothing else collides
         geom.set("contype", "0")
         geom.set("conaffinity", "0")
-    w.root.find("option/flag").set("contact", "enable")
-    contact = {
+    flag = w.root.find("option/flag")
+    assert flag is not None  # MjcfWriter writes <option><flag/></option>
+    flag.set("contact", "enable")
+    contact: dict[str, Any] = {
         "condim": "1",
         "solref": _fmt(
             (LOOP_TIME_CONSTANT_STEPS * w.params.integration.step_s, stops["damping_ratio"])

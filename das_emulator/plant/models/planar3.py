@@ -33,5 +33,6 @@ def build(device: DeviceModel, params: PlantParams) -> MultibodySpec:
             w.point_mass(body, (0.0, 0.0, 0.0), motor_kg, radius_m=0.012)
         w.rod(body, (0.0, 0.0, 0.0), (float(length), 0.0, 0.0), arm_kg)
         parent, pos = body, (float(length), 0.0, 0.0)
+    assert parent is not None  # the arm has links
     w.site(parent, "tip", pos)
     return MultibodySpec(w.xml(), device.n_joints, ("x", "y"))
