@@ -43,9 +43,7 @@ class HandleSim:
         self.x += dt * self.v
 
 
-def close_loop(
-    ctl: Controller, sim: HandleSim, hand, seconds: float, t0: float = 0.0, rows=None
-):
+def close_loop(ctl: Controller, sim: HandleSim, hand, seconds: float, t0: float = 0.0, rows=None):
     """Run the loop; returns (t, pose, velocity) per cycle (and each row into ``rows``)."""
     out = []
     n = round(seconds / DT)
