@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 from abc import ABC, abstractmethod
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -145,6 +145,46 @@ def _motor_to_joint_torque(enc: EncoderSpec, motor_torque: float) -> float:
     return joint_torque
 
 
+def affine_map(
+    pairs: Sequence[tuple[float, float]],
+) -> Callable[[Sequence[float]], tuple[float, ...]]:
+    """``x -> ((x[i] - offset_i) * scale_i for each (offset_i, scale_i))``, as far as both
+    go (a longer ``x`` has its extra values ignored, a shorter one gives fewer): the
+    per-cycle unit conversions, written out for up to four values (a third of a
+    comprehension's cost)."""
+    frozen = tuple(pairs)
+    n = len(frozen)
+
+    def general(x: Sequence[float]) -> tuple[float, ...]:
+        return tuple([(v - o) * k for (o, k), v in zip(frozen, x, strict=False)])
+
+    if n == 1:
+        ((o0, k0),) = frozen
+        return lambda x: ((x[0] - o0) * k0,) if len(x) >= 1 else ()
+    if n == 2:
+        (o0, k0), (o1, k1) = frozen
+        return lambda x: ((x[0] - o0) * k0, (x[1] - o1) * k1) if len(x) >= 2 else general(x)
+    if n == 3:
+        (o0, k0), (o1, k1), (o2, k2) = frozen
+
+        def three(x: Sequence[float]) -> tuple[float, ...]:
+            if len(x) < 3:
+                return general(x)
+            return ((x[0] - o0) * k0, (x[1] - o1) * k1, (x[2] - o2) * k2)
+
+        return three
+    if n == 4:
+        (o0, k0), (o1, k1), (o2, k2), (o3, k3) = frozen
+
+        def four(x: Sequence[float]) -> tuple[float, ...]:
+            if len(x) < 4:
+                return general(x)
+            return ((x[0] - o0) * k0, (x[1] - o1) * k1, (x[2] - o2) * k2, (x[3] - o3) * k3)
+
+        return four
+    return general
+
+
 class CountUnwrapper:
     """Extends the box's 16-bit wrapping counters into unbounded counts, one per channel."""
 
@@ -161,7 +201,7 @@ class CountUnwrapper:
         if last is None:
             total = self._total = tuple(raw)
         else:
-            total = self._total = tuple(unwrap_int16_all(last, raw, self._total))
+            total = self._total = unwrap_int16_all(last, raw, self._total)
         self._last = raw
         return total
 
@@ -210,14 +250,20 @@ class DeviceModel(ABC):
         self.actuators = tuple(actuators)
         self.joint_limits = tuple((float(lo), float(hi)) for lo, hi in joint_limits)
         # the linear conversions of the hot path, folded into one factor per joint
-        self._count_map = tuple((e.offset_counts, e.units_per_count) for e in self.encoders)
         self._amps_per_effort = tuple(
             _joint_to_motor_torque(e, 1.0) / a.torque_constant_nm_per_a
             for e, a in zip(self.encoders, self.actuators, strict=True)
         )
-        self._volts_per_effort = tuple(
-            k / a.amplifier_gain_a_per_v
-            for k, a in zip(self._amps_per_effort, self.actuators, strict=True)
+        self._counts_to_joints = affine_map(
+            [(e.offset_counts, e.units_per_count) for e in self.encoders]
+        )
+        self._efforts_to_amps = affine_map([(0.0, k) for k in self._amps_per_effort])
+        self._amps_to_efforts = affine_map([(0.0, 1.0 / k) for k in self._amps_per_effort])
+        self._efforts_to_volts = affine_map(
+            [
+                (0.0, k / a.amplifier_gain_a_per_v)
+                for k, a in zip(self._amps_per_effort, self.actuators, strict=True)
+            ]
         )
 
     @property
@@ -239,8 +285,7 @@ class DeviceModel(ABC):
     def counts_to_joints(self, counts: Sequence[float]) -> tuple[float, ...]:
         """Unwrapped encoder counts (one per joint; extra channels ignored) -> joints
         (``EncoderSpec.to_joint`` for each, folded into one multiply)."""
-        # a list comprehension: half the cost of a generator on this per-cycle path
-        return tuple([(c - off) * k for (off, k), c in zip(self._count_map, counts, strict=False)])
+        return self._counts_to_joints(counts)
 
     def joints_to_counts(self, q: Sequence[float]) -> tuple[int, ...]:
         return tuple(enc.to_counts(x) for enc, x in zip(self.encoders, q, strict=True))
@@ -261,15 +306,15 @@ class DeviceModel(ABC):
         """Joint torques (N*m, or N for a linear axis) -> motor currents (A). The motor
         torque is the joint torque divided by the transmission (motor turns per joint turn);
         a linear axis' force is first turned into a joint-side torque by metres_per_turn."""
-        return tuple([t * k for t, k in zip(tau, self._amps_per_effort, strict=False)])
+        return self._efforts_to_amps(tau)
 
     def currents_to_joint_torques(self, currents: Sequence[float]) -> tuple[float, ...]:
         """Motor currents (A) -> joint torques (N*m, or N): the inverse of the above."""
-        return tuple([i / k for i, k in zip(currents, self._amps_per_effort, strict=False)])
+        return self._amps_to_efforts(currents)
 
     def joint_torques_to_volts(self, tau: Sequence[float]) -> tuple[float, ...]:
         """Joint torques -> amplifier input volts (current / amplifier gain)."""
-        return tuple([t * k for t, k in zip(tau, self._volts_per_effort, strict=False)])
+        return self._efforts_to_volts(tau)
 
     def motor_torque_limits_as_joint(self) -> tuple[float, ...]:
         """Each motor's torque limit expressed at its joint (N*m, or N)."""

@@ -86,6 +86,29 @@ def gravity_compensation_for(device: DeviceModel, requested: bool | None) -> boo
     return bool(requested)
 
 
+def _low_pass(
+    v: tuple[float, ...],
+    x: tuple[float, ...],
+    p: tuple[float, ...] | None,
+    dt: float,
+    tau_s: float,
+) -> tuple[float, ...]:
+    """The tip velocity's first-order low-pass of the finite difference (x - p) / dt, time
+    constant ``tau_s``; written out for a 2-D and a 3-D tip (it runs every cycle)."""
+    assert p is not None  # dt > 0 only once a sample has set the previous tip
+    a = dt / (dt + tau_s)
+    n = len(x)
+    if n == 3:
+        return (
+            v[0] + a * ((x[0] - p[0]) / dt - v[0]),
+            v[1] + a * ((x[1] - p[1]) / dt - v[1]),
+            v[2] + a * ((x[2] - p[2]) / dt - v[2]),
+        )
+    if n == 2:
+        return (v[0] + a * ((x[0] - p[0]) / dt - v[0]), v[1] + a * ((x[1] - p[1]) / dt - v[1]))
+    return tuple([vi + a * ((xi - pi) / dt - vi) for vi, xi, pi in zip(v, x, p, strict=True)])
+
+
 class Controller:
     """The haptic loop's controller for one device: ``sense`` turns a sample into the
     device's state, ``command_force`` / ``command_wrench`` / ``command_torques`` turn a force,
@@ -212,10 +235,7 @@ class Controller:
         if self._make_observer is not None and not self._observe(q, dt):
             return False
         if dt > 0.0:
-            a = dt / (dt + self._velocity_tau_s)  # first-order low-pass of the difference
-            # dt > 0 only once a sample set _prev_tip (no narrowing on the hot path)
-            old = zip(self.velocity, tip, self._prev_tip, strict=True)  # type: ignore[arg-type]
-            self.velocity = tuple([v + a * ((x - p) / dt - v) for v, x, p in old])
+            self.velocity = _low_pass(self.velocity, tip, self._prev_tip, dt, self._velocity_tau_s)
         self._prev_tip = tip
         self._prev_t = now
         self.dt = dt

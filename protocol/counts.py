@@ -28,10 +28,23 @@ def unwrap_int16(previous_raw: int, raw: int, previous_total: int) -> int:
 
 def unwrap_int16_all(
     previous_raw: Sequence[int], raw: Sequence[int], previous_totals: Sequence[int]
-) -> list[int]:
-    """``unwrap_int16`` of every channel at once (the per-cycle form: one comprehension, no
-    call per channel)."""
-    return [
-        t + ((r - p + 0x8000) & 0xFFFF) - 0x8000
-        for p, r, t in zip(previous_raw, raw, previous_totals, strict=True)
-    ]
+) -> tuple[int, ...]:
+    """``unwrap_int16`` of every channel at once, the per-cycle form: the box's four
+    channels written out (a third of a comprehension's cost), any other count channel by
+    channel."""
+    if len(raw) == 4:
+        p0, p1, p2, p3 = previous_raw
+        r0, r1, r2, r3 = raw
+        t0, t1, t2, t3 = previous_totals
+        return (
+            t0 + ((r0 - p0 + 0x8000) & 0xFFFF) - 0x8000,
+            t1 + ((r1 - p1 + 0x8000) & 0xFFFF) - 0x8000,
+            t2 + ((r2 - p2 + 0x8000) & 0xFFFF) - 0x8000,
+            t3 + ((r3 - p3 + 0x8000) & 0xFFFF) - 0x8000,
+        )
+    return tuple(
+        [
+            t + ((r - p + 0x8000) & 0xFFFF) - 0x8000
+            for p, r, t in zip(previous_raw, raw, previous_totals, strict=True)
+        ]
+    )
