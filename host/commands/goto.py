@@ -36,6 +36,7 @@ from host.device import resolve_device
 from host.procedures.goto import goto, velocity_test
 from runtime.aio import run as run_async
 from runtime.exits import EXIT_FAILED, EXIT_INTERRUPTED, EXIT_OK
+from runtime.options import TRANSPORTS
 
 HELP = "move the planar3 arm to (x, y[, phi]) with the planar-robot report's cascade PID"
 
@@ -48,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument(
         "--device", default="planar3", help="device model: planar3 (default) or a planar3 .toml"
     )
-    p.add_argument("--transport", choices=("udp", "tcp"), default="udp", help="default udp")
+    p.add_argument("--transport", choices=TRANSPORTS, default="udp", help="default udp")
     p.add_argument(
         "--to",
         nargs="+",

@@ -25,7 +25,7 @@ from host.session import HapticDevice
 from host.web import DEFAULT_WEB_PORT, WEB_HOST
 from protocol.errors import ConfigurationError
 from runtime.aio import run as run_async
-from runtime.options import add_packet_size_arguments, add_realtime_argument
+from runtime.options import TRANSPORTS, add_packet_size_arguments, add_realtime_argument
 
 HELP = "run the haptic loop against a box (real or emulated)"
 
@@ -39,7 +39,7 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
     """The options of a run; ``default_duration_s`` None runs until Ctrl-C."""
     p.add_argument(
         "--transport",
-        choices=("udp", "tcp"),
+        choices=TRANSPORTS,
         default="udp",
         help="real-time transport (default udp)",
     )
