@@ -21,6 +21,7 @@ from runtime.exits import exit_status
 BENCHMARKS: dict[str, tuple[str, str]] = {
     "codec": ("bench.codec", "ns per pack/unpack of the wire layouts beside a bare struct call"),
     "kinematics": ("bench.kinematics", "us per FK, Jacobian and torque map for every device"),
+    "cycle": ("bench.cycle", "us per cycle of the host's pure core, no sockets (informative)"),
     "emulator": ("bench.emulator", "us per handled command beside a bare socket echo"),
     "loop": ("bench.loop", "the whole closed loop beside a raw ping-pong"),
     "sweep": ("bench.sweep", "SPBS paper's sizes: period = the 2010 box's hold + own cycle"),
