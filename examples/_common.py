@@ -22,15 +22,21 @@ def example_arguments(description: str, *, device: str = "spbs") -> argparse.Arg
 
 
 def run(main) -> int:
-    """Run the example's coroutine; a ``HapticError`` is one line (exit 2 for a request that
-    cannot be carried out, 1 when the box or the link failed), anything else a traceback."""
+    """Run the example's coroutine (or plain function); a ``HapticError`` is one line (exit 2
+    for a request that cannot be carried out, 1 when the box or the link failed), Ctrl-C exits
+    130 without a traceback (the box has been sent zeros and released by then), anything else
+    a traceback."""
     import asyncio
+    import inspect
     import sys
 
     import host
 
     try:
-        return asyncio.run(main())
+        return asyncio.run(main()) if inspect.iscoroutinefunction(main) else main()
+    except KeyboardInterrupt:
+        print("interrupted: zero torques sent, the box released", file=sys.stderr)
+        return 130
     except host.ConfigurationError as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -23,6 +23,7 @@ from host.drivers import Driver, DriverSpec, available_drivers, register_driver
 from host.options import LinkOptions, OptionError
 from host.rendering import Effect, Scene, as_scene, load_scene, register_effect
 from host.results import DeviceState, Outcome, RunResult
+from host.sdk import Servo, open
 from host.session import DeviceMismatchError, HapticDevice, connect
 from protocol.errors import ConfigurationError, HapticError, HapticTimeoutError, LinkLostError
 
@@ -48,12 +49,14 @@ __all__ = [
     "Outcome",
     "RunResult",
     "Scene",
+    "Servo",
     "__version__",
     "as_scene",
     "available_drivers",
     "connect",
     "load_device",
     "load_scene",
+    "open",
     "register_device_family",
     "register_driver",
     "register_effect",

@@ -31,7 +31,7 @@ kinematics has no valid solution, the cycle commands zero and says why (``Comman
 from __future__ import annotations
 
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from typing import TYPE_CHECKING
 
 from devices.base import CountUnwrapper, DeviceError, DeviceModel
@@ -130,6 +130,7 @@ class Controller:
         record: bool = False,
         gravity_compensation: bool | None = None,
         law: ControlLaw | None = None,
+        bias_torques: Callable[[], Sequence[float] | None] | None = None,
     ) -> None:
         self.device = device
         #: the control law that replaces the scene's force (None: direct rendering)
@@ -141,6 +142,9 @@ class Controller:
         self.gravity_compensation = gravity_compensation_for(device, gravity_compensation)
         gravity = device.capabilities.gravity
         self._gravity = gravity.gravity_torques if self.gravity_compensation and gravity else None
+        #: joint efforts added to every rendered force's torques while armed (a background
+        #: servo's user torques): called each cycle, None when there are none
+        self._bias = bias_torques
         self.scene = scene
         self.n_joints = device.n_joints
         self.position_dim = device.scene_dim
@@ -275,7 +279,7 @@ class Controller:
         if not armed or self._box_faulted:
             force = self._zero_force
         full_force = force if self._force_pad is None else (*force, *self._force_pad)
-        return self._command_task(tuple(force), full_force)
+        return self._command_task(tuple(force), full_force, armed)
 
     def command_wrench(self, wrench: Sequence[float], armed: bool = True) -> Command:
         """The command for the whole task ``wrench`` (the twin pantograph's (Fx, Fy, Mz): N,
@@ -288,9 +292,11 @@ class Controller:
             )
         if not armed or self._box_faulted:
             wrench = (0.0,) * self.device.task_dim
-        return self._command_task(tuple(wrench[: self.position_dim]), tuple(wrench))
+        return self._command_task(tuple(wrench[: self.position_dim]), tuple(wrench), armed)
 
-    def _command_task(self, force: tuple[float, ...], full_force: Sequence[float]) -> Command:
+    def _command_task(
+        self, force: tuple[float, ...], full_force: Sequence[float], armed: bool = True
+    ) -> Command:
         try:
             tau = self.device.joint_torques(self.q, full_force)
         except DeviceError as exc:
@@ -303,6 +309,10 @@ class Controller:
             except DeviceError as exc:
                 return self._zero(f"gravity compensation: {exc}")
             tau = tuple([t + g for t, g in zip(tau, held, strict=True)])
+        if self._bias is not None and armed and not self._box_faulted:
+            extra = self._bias()
+            if extra is not None:
+                tau = tuple([t + e for t, e in zip(tau, extra, strict=True)])
         self.moment = full_force[self.position_dim] if self._turns else 0.0
         return self._finish(force, tau)
 

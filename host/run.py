@@ -22,6 +22,7 @@ import asyncio
 import contextlib
 import threading
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, Protocol
 
@@ -131,6 +132,7 @@ class Run:
         law: ControlLaw | None,
         realtime_priority: int | None,
         handle_signals: bool = True,
+        bias_torques: Callable[[], Sequence[float] | None] | None = None,
     ) -> None:
         self.dev = dev
         #: Ctrl-C / SIGTERM end the run (on the main thread's loop)
@@ -150,6 +152,7 @@ class Run:
             record=recorder is not None,
             gravity_compensation=dev.gravity_compensation,
             law=law,
+            bias_torques=bias_torques,
         )
         self.guard = StabilityGuard(self._judge, rate_set_hz=rate_hz)
         self.faults: list[dict[str, Any]] = []
@@ -532,6 +535,7 @@ def prepare_run(
     controller: str = "direct",
     teleop: Any = None,
     realtime_priority: int | None = None,
+    bias_torques: Callable[[], Sequence[float] | None] | None = None,
 ) -> Run:
     """A run of the haptic loop on ``dev``, its arguments checked and nothing sent (the
     device need not be open yet); ``HapticDevice.run`` takes the same arguments and runs it,
@@ -570,6 +574,10 @@ def prepare_run(
     allow it (not root, no CAP_SYS_NICE, no rtprio limit) and with a driver that spins
     (busy-poll), which would take its core from everything else. None (the default): the
     normal policy.
+
+    ``bias_torques``: a callable, called every cycle, giving joint efforts (N*m, or N) added to
+    the torques of the rendered force while the scene is rendered, before the torque limit, or
+    None for none (the background servo's ``set_torques``, ``host.sdk``).
     """
     from host.control.teleop import check_controller, make_law
 
@@ -616,4 +624,5 @@ def prepare_run(
         law=law,
         realtime_priority=realtime,
         handle_signals=bool(handle_signals),
+        bias_torques=bias_torques,
     )

@@ -29,6 +29,7 @@ def test_every_example_is_tested_here():
     assert scripts == {
         "custom_effect.py",
         "own_loop.py",
+        "sdk_loop.py",
         "device_models.py",
         "custom_device.py",
         "teleoperation.py",
@@ -51,6 +52,13 @@ def test_custom_effect_snaps_the_tool_on_the_operators_path():
     assert "completed" in r.stdout and "'snap'" in r.stdout
     force = float(r.stdout.split("largest force")[1].split()[0])
     assert force > 0.1  # the snap point (or the wall behind it) pushed back
+
+
+def test_sdk_loop_holds_the_tool_through_the_background_servo():
+    with EmulatorProcess(["--operator", "hold"]) as emu:
+        r = run_example("sdk_loop.py", emu, "--duration", "2")
+    assert r.returncode == 0, r.stderr
+    assert "holding the tool" in r.stdout and "loop steps, servo at" in r.stdout
 
 
 def test_own_loop_holds_the_tool_with_a_spring_it_computes_itself():

@@ -142,6 +142,8 @@ def test_status_does_not_suggest_an_option_it_lacks():
         (["--device", "nosuch"], "unknown device"),
         (["--scene", "nosuch"], "unknown scene"),
         (["--duration", "0"], "--duration"),
+        (["--torque-limit", "-1"], "--torque-limit must be a positive number"),
+        (["--teleop", "gains.toml"], "--teleop needs a teleoperation controller"),
     ],
 )
 def test_requests_that_cannot_be_carried_out_exit_2_with_one_line(args, needle):
