@@ -212,6 +212,7 @@ class Servo:
         return HapticError("the servo stopped")
 
     def _check(self) -> None:
+        """The servo is running, or the error that stopped it."""
         if self._closed:
             raise ConfigurationError("the servo is closed: open the device again")
         if self._error is not None or (self._thread is not None and not self._thread.is_alive()):
@@ -269,24 +270,14 @@ class Servo:
         """Render ``force`` (N, at the tip, added to the scene's) for the next
         ``force_timeout_s``; set it again to keep it."""
         self._check()
-        f = tuple(float(x) for x in force)
-        if len(f) != self._dim:
-            raise ConfigurationError(f"set_force takes {self._dim} components, got {len(f)}")
-        if not all(math.isfinite(x) for x in f):
-            raise ConfigurationError(f"set_force needs finite numbers, got {f}")
-        self._force = f
+        self._force = _finite_values(force, self._dim, "set_force", "components")
         self._force_until = self.cycles + self._hold_cycles
 
     def set_torques(self, torques: Sequence[float]) -> None:
         """Add joint ``torques`` (N*m, or N) for the next ``force_timeout_s`` (before the
         torque limit); set them again to keep them."""
         self._check()
-        t = tuple(float(x) for x in torques)
-        if len(t) != self._n_joints:
-            raise ConfigurationError(f"set_torques takes {self._n_joints} values, got {len(t)}")
-        if not all(math.isfinite(x) for x in t):
-            raise ConfigurationError(f"set_torques needs finite numbers, got {t}")
-        self._torques = t
+        self._torques = _finite_values(torques, self._n_joints, "set_torques", "values")
         self._torques_until = self.cycles + self._hold_cycles
 
     def set_scene(self, scene: Any) -> str:
@@ -318,6 +309,16 @@ class Servo:
     def stats(self) -> LoopSnapshot:
         """The loop's statistics now (rate, round trip, period error, counters)."""
         return self.dev.snapshot()
+
+
+def _finite_values(values: Sequence[float], n: int, what: str, unit: str) -> tuple[float, ...]:
+    """``values`` as ``n`` finite floats, or a ConfigurationError naming ``what``."""
+    out = tuple(float(x) for x in values)
+    if len(out) != n:
+        raise ConfigurationError(f"{what} takes {n} {unit}, got {len(out)}")
+    if not all(math.isfinite(x) for x in out):
+        raise ConfigurationError(f"{what} needs finite numbers, got {out}")
+    return out
 
 
 def open(
