@@ -33,7 +33,7 @@ from host.guard import STABILITY_CHECK_AFTER_CYCLES, StabilityGuard
 from host.link import LockStepCore
 from host.options import positive_seconds
 from host.pacing import Pacer, check_rate, wait_for_gap_s
-from host.rendering.scene import FunctionScene, Scene, SceneLike, as_scene
+from host.rendering.scene import FunctionScene, Scene, SceneLike, as_scene, default_scene
 from host.results import Outcome, RunResult
 from host.telemetry import LoopSnapshot
 from protocol.codes import ErrorCode, FaultCode, SampleStatus
@@ -524,7 +524,7 @@ class Run:
 
 def prepare_run(
     dev: RunHost,
-    scene: Any = "wall",
+    scene: Any = None,
     *,
     duration_s: float | None = None,
     record: str | Path | None = None,
@@ -543,7 +543,8 @@ def prepare_run(
     SIGTERM. A bad argument is a ``ConfigurationError`` naming it.
 
     ``scene``: a ``Scene``, an ``Effect``, a list of effects, a scene name or TOML path, or a
-    callable ``force(x, v, dt)``. The stability guard runs the loop with zero force for its
+    callable ``force(x, v, dt)``; None, the device's default (``default_scene``: the wall in
+    3-D, the planar block in 2-D). The stability guard runs the loop with zero force for its
     first ``STABILITY_CHECK_AFTER_CYCLES`` cycles, judges the scene at the loop's rate (the
     set ``rate_hz`` if there is one and the loop keeps up with it, else the measured rate),
     and then renders it (``stability`` "warn": render anyway and warn). ``record``: a ``.csv``
@@ -591,7 +592,8 @@ def prepare_run(
         duration_s = positive_seconds(duration_s, "duration_s")
     if stability not in ("refuse", "warn"):
         raise ConfigurationError(f"stability must be refuse or warn, got {stability!r}")
-    built_scene = as_scene(scene, dev.model.scene_dim)
+    dim = dev.model.scene_dim
+    built_scene = as_scene(default_scene(dim) if scene is None else scene, dim)
     try:
         law = make_law(controller, dev.model, built_scene, teleop, rate_hz)
     except DeviceError as exc:

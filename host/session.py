@@ -35,6 +35,7 @@ from host.link import LockStepCore
 from host.management_client import ManagementClient
 from host.measured_torque import wall_experiment
 from host.options import LinkOptions, OptionError
+from host.pacing import Pacer, check_rate
 from host.procedures.calibration import calibrate_edges
 from host.procedures.goto import goto, velocity_test
 from host.procedures.homing import home
@@ -43,6 +44,7 @@ from host.results import DeviceState, RunResult
 from host.run import Run, box_fault, prepare_run
 from host.stats import LinkStats
 from host.telemetry import LoopSnapshot
+from host.transport import LOOP_WAIT_S, TIMER_GRAIN_S
 from protocol.codes import ErrorCode, FaultCode, SampleStatus
 from protocol.errors import ConfigurationError, HapticError, RemoteError
 from protocol.layouts import PacketLayout
@@ -130,6 +132,10 @@ class HapticDevice:
         #: is the box doing its job while idle, not a fault of the run
         self.last_command_s: float | None = None
         self._last_exchange_s = 0.0
+        #: the last command ``step`` sent (``read`` sends it again); None: none yet
+        self._last_command: Command | None = None
+        #: the grid of steps paced at a rate (``step(rate_hz=...)``); None: unpaced
+        self._step_pacer: Pacer | None = None
         self._t0: float | None = None
         #: the run in progress (None between runs)
         self.current_run: Run | None = None
@@ -410,46 +416,99 @@ class HapticDevice:
             return controller.command_force((0.0,) * controller.position_dim)
         return controller.command_force(tuple(float(x) for x in force))
 
-    async def step(self, force: Any = None, *, torques: Any = None) -> DeviceState:
+    async def step(
+        self, force: Any = None, *, torques: Any = None, rate_hz: float | None = None
+    ) -> DeviceState:
         """Send the command for a Cartesian ``force`` (N) at the tip, or for joint ``torques``
         (N*m, or N for a prismatic joint), through the same torque limit and direction-keeping
-        saturation as ``run``; return the state at the reply. Neither: zero force."""
+        saturation as ``run``; return the state at the reply. Neither: zero force.
+        ``rate_hz``: pace the steps by the framework's pacer (``host.pacing``): the command
+        leaves at its deadline on a grid of 1 / ``rate_hz`` from the first paced step (the
+        call sleeps, then spins, to it); a step later than its deadline moves to the next
+        one. None: at once."""
         core = self._check_open("step")
         if force is not None and torques is not None:
             raise ConfigurationError("step() takes a force or joint torques, not both")
-        driver = self._driver
-        timeout = self.connect_timeout_s
-        now = time.perf_counter()
-        if not self._stepping or now - self._last_exchange_s > STEP_PAUSE_CHECK_S:
-            if not self._stepping:
-                core.new_run(
-                    Controller(
-                        self.model,
-                        None,
-                        torque_limits=self.torque_limits,
-                        gravity_compensation=self.gravity_compensation,
-                    )
-                )
-            await self.clear_latched_fault("before stepping")
-            await driver.exchange(
-                core, core.start(time.perf_counter()), first_reply_timeout_s=timeout
-            )
-            if self._t0 is None:
-                self._t0 = core.controller.t
-            self._stepping = True
+        await self._start_stepping(core)
         command = self._build(core.controller, force, torques)
-        await driver.exchange(
-            core, core.command(command, time.perf_counter()), first_reply_timeout_s=timeout
+        return await self._exchange(core, command, rate_hz)
+
+    async def read(self, *, rate_hz: float | None = None) -> DeviceState:
+        """The state now, without changing the force: the last command ``step`` sent goes to
+        the box again (zero before the first ``step``), so that reading between steps keeps
+        the force the loop renders. ``rate_hz`` as ``step``'s."""
+        core = self._check_open("read")
+        await self._start_stepping(core)
+        command = self._last_command
+        if command is None:
+            command = self._build(core.controller, None, None)
+        return await self._exchange(core, command, rate_hz)
+
+    async def _start_stepping(self, core: LockStepCore) -> None:
+        """The first step, or one after a pause long enough for the box's watchdog: clear a
+        latched fault (zeros first), then one zero command to sample the state."""
+        now = time.perf_counter()
+        if self._stepping and now - self._last_exchange_s <= STEP_PAUSE_CHECK_S:
+            return
+        if not self._stepping:
+            core.new_run(
+                Controller(
+                    self.model,
+                    None,
+                    torque_limits=self.torque_limits,
+                    gravity_compensation=self.gravity_compensation,
+                )
+            )
+            self._last_command = None
+            self._step_pacer = None
+        await self.clear_latched_fault("before stepping")
+        await self._driver.exchange(
+            core, core.start(time.perf_counter()), first_reply_timeout_s=self.connect_timeout_s
         )
+        if self._t0 is None:
+            self._t0 = core.controller.t
+        self._stepping = True
+
+    async def _exchange(
+        self, core: LockStepCore, command: Command, rate_hz: float | None
+    ) -> DeviceState:
+        if rate_hz is not None:
+            await self._pace(check_rate(rate_hz, "rate_hz"))
+        else:
+            self._step_pacer = None
+        data = core.command(command, time.perf_counter())
+        await self._driver.exchange(core, data, first_reply_timeout_s=self.connect_timeout_s)
+        self._last_command = command
         self._last_exchange_s = self.last_command_s = time.perf_counter()
         return self._state(core)
 
-    async def read(self) -> DeviceState:
-        """The latest state, commanding nothing new (a zero-force step)."""
-        return await self.step()
+    async def _pace(self, rate_hz: float | None) -> None:
+        """Wait for this step's deadline on the grid of ``rate_hz`` (the first paced step
+        starts the grid)."""
+        if rate_hz is None:  # pragma: no cover - check_rate returns a rate for a number
+            return
+        pacer = self._step_pacer
+        now = time.perf_counter()
+        if pacer is None or pacer.rate_hz != rate_hz:
+            pacer = self._step_pacer = Pacer(rate_hz)
+            pacer.start(now)
+            return
+        due = pacer.on_reply(now)
+        wait = due - pacer.spin_s - time.perf_counter()
+        if wait > LOOP_WAIT_S:  # far off: back to the event loop, which is coarse
+            await asyncio.sleep(wait - 2 * TIMER_GRAIN_S)
+        wait = due - pacer.spin_s - time.perf_counter()
+        if wait > 0.0:
+            time.sleep(wait)  # the last stretch: precise, the GIL released
+        while time.perf_counter() < due:
+            pass
+        pacer.on_send(time.perf_counter())
 
     def _state(self, core: LockStepCore) -> DeviceState:
+        """The state at the reply, with the force and torques of the command that was sent
+        (not of one built since with ``command``)."""
         c = core.controller
+        sent = self._last_command
         box_fault_flag = None
         if core.rx.has("status"):
             box_fault_flag = bool(core.last_status & SampleStatus.FAULT)
@@ -459,12 +518,12 @@ class HapticDevice:
             q=tuple(c.q),
             tip=tuple(c.tip),
             velocity=tuple(c.velocity),
-            force=tuple(c.force),
-            torques=tuple(c.torques),
-            clamped=c.clamped,
+            force=tuple(c.force if sent is None else sent.force),
+            torques=tuple(c.torques if sent is None else sent.torques),
+            clamped=c.clamped if sent is None else sent.clamped,
             rtt_us=c.rtt_us,
             box_fault=box_fault_flag,
-            fault=c.last_fault,
+            fault=c.last_fault if sent is None else sent.fault,
         )
 
 

@@ -219,3 +219,37 @@ async def test_both_drivers_step_over_both_transports(box, driver, transport):
         states = [await dev.step((0.0, 0.0, 0.1)) for _ in range(100)]
     assert all(s.box_fault is False for s in states)
     assert states[-1].t > states[0].t
+
+
+async def test_read_keeps_the_force_and_command_builds_without_sending(box):
+    async with connect(box) as dev:
+        await dev.step((0.5, 0.0, 0.0))
+        for _ in range(20):  # reading between steps leaves the force as the last step set it
+            state = await dev.read()
+        assert state.force == pytest.approx((0.5, 0.0, 0.0))
+        built = dev.command((0.0, 0.0, 1.0))  # built at the last state, not sent
+        assert built.force == (0.0, 0.0, 1.0) and len(built.volts) == dev.model.n_joints
+        assert (await dev.read()).force == pytest.approx((0.5, 0.0, 0.0))
+        assert (await dev.step()).force == (0.0, 0.0, 0.0)  # a step without force: zero
+
+
+async def test_step_at_a_rate_is_paced_by_the_framework(box):
+    async with connect(box) as dev:
+        await dev.read()
+        starts = []
+        for _ in range(21):
+            await dev.step((0.0, 0.0, 0.0), rate_hz=200.0)
+            starts.append(asyncio.get_running_loop().time())
+        # 20 periods of 5 ms: the pacer holds each command to its deadline (never earlier)
+        assert starts[-1] - starts[0] >= 20 * 0.005 - 0.002
+        with pytest.raises(host.ConfigurationError, match="rate_hz"):
+            await dev.step(rate_hz=-5.0)
+
+
+async def test_a_planar_device_gets_a_planar_scene_unless_one_is_named():
+    with EmulatorProcess(["--device", "pantograph", "--operator", "hold"]) as emu:
+        async with connect(emu, device="pantograph") as dev:
+            run = dev.prepare_run(duration_s=0.1)
+            assert run.scene.name == "planar-block" and run.scene.dim == 2
+            result = await dev.run_prepared(run)
+    assert result.ok, result.error

@@ -34,6 +34,7 @@ from host.rendering.registry import (
     register_effect,
 )
 from host.rendering.scene import (
+    DEFAULT_PLANAR_SCENE,
     DEFAULT_SCENE,
     FunctionScene,
     Scene,
@@ -56,6 +57,7 @@ from host.rendering.vec import saturate
 __all__ = [
     "BUILTIN_EFFECT_TYPES",
     "DEFAULT_DEVICE_DAMPING_NS_PER_M",
+    "DEFAULT_PLANAR_SCENE",
     "DEFAULT_SCENE",
     "EFFECT_TYPES",
     "BlockParams",

@@ -47,6 +47,14 @@ from runtime.shipped import shipped_file, shipped_names
 
 SCENES_DIR = Path(__file__).resolve().parent.parent / "scenes"
 DEFAULT_SCENE = "wall"
+#: a planar device's scene unless one is named (the planar-robot report's block)
+DEFAULT_PLANAR_SCENE = "planar-block"
+
+
+def default_scene(dim: int) -> str:
+    """The scene a device whose tip moves in ``dim`` D renders unless one is named: the SPBS
+    paper's wall in 3-D, the planar-robot report's block in 2-D."""
+    return DEFAULT_PLANAR_SCENE if dim == 2 else DEFAULT_SCENE
 
 
 @runtime_checkable
