@@ -4,8 +4,8 @@ one run, never absolute speed thresholds (the sweep's and the soak's checks comp
 the same run).
 
 Bad arguments are refused before anything is measured, with one line on stderr and exit
-status 2; exit status 1 means the box or the link failed during a benchmark, or a check of
-the sweep or the soak failed.
+status 2; exit status 1 means the box or the link failed during a benchmark, a check of the
+sweep or the soak failed, or the closed loop missed a goal it states (one line says which).
 """
 
 from __future__ import annotations

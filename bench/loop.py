@@ -32,6 +32,15 @@ CPU priority, ``--page-priority nice`` (nice 19; ``idle``: SCHED_IDLE; ``normal`
 and the box), set in the page's process before the browser starts so that all its processes
 inherit it: the loop and the box are the real-time part, a viewer is not. The report also
 gives the CPU the page's processes took while connected (and while on about:blank).
+
+A stated goal is a check, not a decoration: when a row misses its goal (``goal_met`` false,
+in the loop's rows and the page's alike) the table says ``missed`` in its goal column and the
+command, after printing the table or the JSON (still one valid document on stdout), exits
+with status 1 and one line on stderr naming each row that missed and by how much. The goals
+are kept as goals rather than turned into informative rows: they are the project's stated
+targets for the framework's own cost (docs/benchmarks.md), a figure that falls short of them
+is a finding to act on, and a bench that printed it in red and exited 0 let a script or a
+reader take the miss for a pass.
 """
 
 from __future__ import annotations
@@ -39,6 +48,7 @@ from __future__ import annotations
 import argparse
 import json
 import statistics
+import sys
 from collections.abc import Callable, Iterable
 
 from rich.console import Console
@@ -66,10 +76,51 @@ from host.testing import EmulatorProcess
 from protocol.errors import ConfigurationError, HapticError
 from protocol.layouts import CONTROL_LAYOUTS, SAMPLE_LAYOUTS
 from runtime.aio import run as run_async
+from runtime.exits import EXIT_FAILED, EXIT_OK
 
 GOALS = {"asyncio": 0.8, "busy-poll": 0.5}
 #: the row the goals are for: the framework's own cost
 GOAL_CASE = "null"
+
+
+def row_name(row: dict) -> str:
+    """``device transport driver`` of a row, as the progress bar names it."""
+    return f"{row['device']} {row['transport']} {row['driver']}"
+
+
+def missed_goals(rows: Iterable[dict]) -> list[str]:
+    """One phrase per row that missed its stated goal: which row, its ratio, the goal and
+    how far short; empty when every goal was met (rows without a goal are not judged)."""
+    missed = []
+    for r in rows:
+        goal = r.get("goal")
+        if goal is None or r.get("goal_met") is not False:
+            continue
+        missed.append(
+            f"{row_name(r)} ratio {r['ratio']:.2f} against >= {goal:g} "
+            f"({goal - r['ratio']:.2f} short)"
+        )
+    return missed
+
+
+def goal_status(rows: list[dict]) -> int:
+    """The exit status of a run whose rows are ``rows``: 1, with one ``error:`` line on
+    stderr naming the rows and the shortfalls, when a stated goal was missed, else 0."""
+    missed = missed_goals(rows)
+    if not missed:
+        return EXIT_OK
+    which = "a goal" if len(missed) == 1 else f"{len(missed)} goals"
+    print(f"error: {which} missed: " + "; ".join(missed), file=sys.stderr)
+    return EXIT_FAILED
+
+
+def goal_cell(row: dict) -> str:
+    """The goal column: ``-`` without a goal, else the goal and whether it was met, in words
+    (the colour of the ratio is lost without a terminal)."""
+    goal = row["goal"]
+    if goal is None:
+        return "-"
+    return f">= {goal:g} {'met' if row['goal_met'] else 'missed'}"
 
 
 def add_arguments(parser: argparse.ArgumentParser) -> None:
@@ -358,9 +409,9 @@ def run(args: argparse.Namespace) -> int:
             )  # fmt: skip
     if args.json:
         print(json.dumps(measured, indent=2))
-        return 0
-    (print_report if page == "none" else print_page_report)(measured, args)
-    return 0
+    else:
+        (print_report if page == "none" else print_page_report)(measured, args)
+    return goal_status(measured)
 
 
 def print_report(rows: list[dict], args: argparse.Namespace) -> None:
@@ -387,7 +438,7 @@ def print_report(rows: list[dict], args: argparse.Namespace) -> None:
             f"{r['raw_rate_hz']:.0f}",
             ratio,
             f"{r['ratio_min']:.2f}..{r['ratio_max']:.2f}",
-            "-" if goal is None else f">= {goal}",
+            goal_cell(r),
         )
     console = report_console()
     console.print(t)
@@ -395,7 +446,8 @@ def print_report(rows: list[dict], args: argparse.Namespace) -> None:
         "ratio: the median over the pairs of loop Hz / raw Hz, each pair a framework run and "
         "then its raw ping-pong (blocking for asyncio, both ends spinning for busy-poll); "
         "min..max: the spread of the pairs' ratios. The goals are for the null row (the "
-        "framework's own cost): asyncio >= 0.8, busy-poll >= 0.5."
+        "framework's own cost): asyncio >= 0.8, busy-poll >= 0.5; a missed goal exits with "
+        "status 1."
     )
     split_rows = [r for r in rows if r.get("split")]
     if not split_rows:

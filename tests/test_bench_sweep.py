@@ -125,14 +125,26 @@ def test_bad_arguments_are_one_line_errors():
     assert r.returncode == 2 and "Traceback" not in r.stderr and "--sizes" in r.stderr
 
 
+def assert_exit_follows_the_goals(r: subprocess.CompletedProcess[str], rows: list[dict]) -> None:
+    """``bench loop`` exits 0 when every stated goal was met, else 1 with one line naming the
+    rows that missed (the machine decides which: the rows are short and unpinned here)."""
+    missed = [row for row in rows if row.get("goal") is not None and not row["goal_met"]]
+    if not missed:
+        assert r.returncode == 0, r.stderr + r.stdout
+        return
+    assert r.returncode == 1, r.stderr + r.stdout
+    (line,) = r.stderr.strip().splitlines()
+    assert line.startswith("error: ") and "goal" in line and "missed" in line
+
+
 def test_short_loop_pairs_each_run_with_its_baseline_and_has_the_null_row():
     r = subprocess.run(
         [sys.executable, "-m", "bench", "loop", "--transport", "udp", "--driver", "asyncio",
          "--device", "spbs,null", "--repeat", "2", "--duration", "0.3", "--json"],
         capture_output=True, text=True, timeout=120,
     )  # fmt: skip
-    assert r.returncode == 0, r.stderr + r.stdout
     rows = json.loads(r.stdout)
+    assert_exit_follows_the_goals(r, rows)
     assert [(row["device"], row["transport"], row["driver"]) for row in rows] == [
         ("spbs", "udp", "asyncio"), ("null", "udp", "asyncio"),
     ]  # fmt: skip
@@ -191,8 +203,8 @@ def test_split_gives_each_side_and_the_event_loops_their_own_baseline(transport)
          "--split", "--json"],
         capture_output=True, text=True, timeout=180,
     )  # fmt: skip
-    assert r.returncode == 0, r.stderr + r.stdout
     asyncio_row, busy_row = json.loads(r.stdout)
+    assert_exit_follows_the_goals(r, [asyncio_row, busy_row])
     assert busy_row["driver"] == "busy-poll" and busy_row["split"] is None  # asyncio rows only
     split = asyncio_row["split"]
     assert set(split) == {"event_loop", "host_alone", "box_alone"}

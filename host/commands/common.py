@@ -1,6 +1,9 @@
 """Options shared by the host commands that talk to a box, and the command-line block of the
 procedures (``calibrate``, ``home``): their options, the device they run on, the ``--write``
-check, and how the result is printed."""
+check, and how the result is printed. Every failure ends with one line on stderr worded as
+``runtime.exits`` words an error raised before the work: ``error: <what>: <message>``
+(``print_error``); what else went wrong on the way is ``fault: ...`` or ``warning: ...``
+lines before it (``print_fault``), never the error itself again."""
 
 from __future__ import annotations
 
@@ -153,6 +156,28 @@ def run_procedure(work: Coroutine[Any, Any, T], interrupted: type[BaseException]
     except interrupted as exc:
         print(str(exc), file=sys.stderr)
         return None
+
+
+def error_line(message: str, what: str | None = None) -> str:
+    """``error: <what>: <message>``, ``what`` (an outcome, say ``link lost``) left out when
+    the message already starts with it: the one line a failure ends with."""
+    if what and not message.startswith(what):
+        message = f"{what}: {message}"
+    return f"error: {message}"
+
+
+def print_error(message: str, what: str | None = None) -> None:
+    """The failure's one ``error:`` line (``error_line``), on stderr."""
+    print(error_line(message, what), file=sys.stderr)
+
+
+def fault_line(fault: dict[str, Any]) -> str:
+    """A fault seen on the way (``{"source", "code", "cause"}``), as a ``fault:`` line."""
+    return f"fault: {fault['source']} {fault['code']}: {fault['cause']}"
+
+
+def print_fault(fault: dict[str, Any]) -> None:
+    print(fault_line(fault), file=sys.stderr)
 
 
 def print_result(

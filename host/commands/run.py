@@ -51,9 +51,9 @@ def add_run_arguments(p: argparse.ArgumentParser, *, default_duration_s: float |
     )
     p.add_argument(
         "--scene",
-        default="wall",
+        default=None,
         help="scene name (wall, sphere, friction-wall, pixel-grid, planar-block, ...) or a .toml "
-        "scene file (default %(default)s)",
+        "scene file (default: wall for a 3-D device, planar-block for a planar one)",
     )
     p.add_argument(
         "--duration",
@@ -273,8 +273,30 @@ async def run_device(dev: HapticDevice, args: argparse.Namespace, *, dashboard: 
             return await going
 
 
+#: the codes of the host's fault that records the run's own error (``host.run``): the final
+#: ``error:`` line says it, so it is not listed again
+RUN_ERROR_CODES = ("link_lost", "error")
+
+
+def other_faults(result: RunResult) -> list[dict]:
+    """The run's faults but the host's record of the error that ended it."""
+    if result.ok:
+        return list(result.faults)
+    return [
+        f
+        for f in result.faults
+        if not (f["source"] == "host" and f["code"] in RUN_ERROR_CODES)
+        and f["cause"] != result.error
+    ]
+
+
 def report(dev: HapticDevice, result: RunResult, *, as_json: bool) -> int:
-    """Print the result (summary or JSON) and return the exit status."""
+    """Print the result (summary or JSON) and return the exit status. A failed run ends
+    with one line on stderr, ``error: <outcome>: <message>``, as an error raised before the
+    run; the summary's warnings and faults before it (``warning:``, ``fault:``) never repeat
+    it."""
+    from host.commands.common import print_error, print_fault
+
     if as_json:
         print(json.dumps(result.as_dict(), indent=2))
     else:
@@ -284,15 +306,12 @@ def report(dev: HapticDevice, result: RunResult, *, as_json: bool) -> int:
         for w in result.warnings:
             if w != result.error:
                 print(f"warning: {w}", file=sys.stderr)
-        for f in result.faults:
-            print(f"fault ({f['source']}): {f['code']}: {f['cause']}", file=sys.stderr)
+        for f in other_faults(result):
+            print_fault(f)
     if result.ok:
         return 0
     what = result.outcome.value.replace("_", " ")
-    message = result.error or what
-    if not message.startswith(what):
-        message = f"{what}: {message}"
-    print(message, file=sys.stderr)
+    print_error(result.error or what, what)
     return 1
 
 
