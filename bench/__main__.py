@@ -13,9 +13,9 @@ from __future__ import annotations
 import argparse
 import importlib
 import sys
-from typing import NoReturn
 
 from runtime.exits import exit_status
+from runtime.options import OneLineParser
 
 #: subcommand -> (module, one-line help)
 BENCHMARKS: dict[str, tuple[str, str]] = {
@@ -38,13 +38,6 @@ BENCHMARKS: dict[str, tuple[str, str]] = {
         "planar-robot report's velocity PID and goto errors beside the report's",
     ),
 }
-
-
-class OneLineParser(argparse.ArgumentParser):
-    """An argument parser whose errors are one line (``error: ...``), exit status 2."""
-
-    def error(self, message: str) -> NoReturn:
-        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:

@@ -11,6 +11,11 @@ start-up settings: the packet sizes given here, lock-step mode, this watchdog ti
 `python -m das_emulator model DEVICE [--png FILE] [--xml FILE]` shows the device's multibody
 model instead (see das_emulator.model_cli).
 
+With --stop-with-parent it also stops, as on SIGTERM, once the process that started it is gone
+(its stdin, a pipe from that process, closed, or its parent pid changed): how
+`host.testing.EmulatorProcess` and `python -m host demo` start it, so that a kill -9 of theirs
+leaves no box behind holding its ports.
+
 Exit status: 0 after a clean stop; 2 for a request that cannot be carried out as given (a bad
 argument, an unknown device or operator, a bad parameter, replay, path program or secret file,
 an address that is not this machine's, a non-loopback address without --secret-file); 1 when
@@ -25,8 +30,13 @@ import gc
 import ipaddress
 import json
 import math
+import os
+import select
+import signal
 import socket
 import sys
+import threading
+import time
 from collections.abc import Callable
 
 from das_emulator.firmware import DEFAULT_WATCHDOG_TIMEOUT_S, BoxFirmware, FirmwareConfig
@@ -47,7 +57,12 @@ from protocol.management import (
 )
 from runtime.aio import loop_name, run, stop_on_signals
 from runtime.exits import exit_status
-from runtime.options import MAX_PORT, add_packet_size_arguments, add_realtime_argument
+from runtime.options import (
+    MAX_PORT,
+    OneLineParser,
+    add_packet_size_arguments,
+    add_realtime_argument,
+)
 from runtime.realtime import set_process_realtime, spinning_refusal
 from runtime.secrets import read_secret_file
 
@@ -162,8 +177,58 @@ def startup_secret(args: argparse.Namespace) -> bytes | None:
     )
 
 
+#: how often the parent watch looks at the parent's pid (s), and how long the clean stop it asks
+#: for may take before the process exits regardless (s)
+PARENT_POLL_S = 0.5
+PARENT_GONE_GRACE_S = 5.0
+
+
+def stop_with_parent(poll_s: float = PARENT_POLL_S, grace_s: float = PARENT_GONE_GRACE_S) -> None:
+    """From a daemon thread: once the process that started this one is gone, SIGTERM to
+    itself (the clean stop: outputs zeroed, summary), and exit regardless ``grace_s`` later.
+
+    Gone is: standard input, a pipe whose other end only the parent holds, reaches end of file
+    (every exit closes it, kill -9 included, at once), or the parent pid changes (re-parented:
+    the watch of a pipe end that a forked child inherited). A pipe rather than Linux's
+    ``PR_SET_PDEATHSIG``: that signal comes when the *thread* that started the child ends, not
+    its process (a test starting the box from a worker thread would lose it with the thread),
+    setting it needs a ``preexec_fn`` (unsafe in a process with threads) or a check here for a
+    parent that died first, and it exists on Linux only; the pipe works on every OS."""
+    parent = os.getppid()
+    try:
+        fd: int | None = sys.stdin.fileno()
+    except (AttributeError, OSError, ValueError):  # no stdin at all: the parent pid only
+        fd = None
+
+    def gone() -> bool:
+        if os.getppid() != parent:
+            return True
+        if fd is None:
+            time.sleep(poll_s)
+            return False
+        try:
+            ready = select.select([fd], [], [], poll_s)[0]
+        except (OSError, ValueError):  # not selectable here (a pipe on Windows): block on it
+            ready = [fd]
+        if not ready:
+            return False
+        try:
+            return not os.read(fd, 4096)
+        except OSError:
+            return True
+
+    def watch() -> None:
+        while not gone():
+            pass
+        os.kill(os.getpid(), signal.SIGTERM)
+        time.sleep(grace_s)
+        os._exit(1)
+
+    threading.Thread(target=watch, name="parent-watch", daemon=True).start()
+
+
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m das_emulator",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,
@@ -290,6 +355,13 @@ def build_parser() -> argparse.ArgumentParser:
     add_realtime_argument(p, what="the box's process")
     p.add_argument("--no-uvloop", action="store_true", help="use the default asyncio loop")
     p.add_argument("--quiet", action="store_true", help="no summary at exit")
+    p.add_argument(
+        "--stop-with-parent",
+        action="store_true",
+        help="stop, as on SIGTERM, once the process that started this one is gone: stdin (a "
+        "pipe from it, which any exit of it closes, kill -9 included) at end of file, or the "
+        "parent pid changed (default: run until stopped)",
+    )
     return p
 
 
@@ -351,7 +423,7 @@ async def serve(args: argparse.Namespace) -> dict:
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
-    """The checked arguments; argparse's one-line error and exit 2 otherwise."""
+    """The checked arguments; one line on stderr and exit 2 otherwise (``OneLineParser``)."""
     parser = build_parser()
     args = parser.parse_args(argv)
     if args.mgmt_port is None and args.port == MAX_PORT:
@@ -373,6 +445,8 @@ def main(argv: list[str] | None = None) -> int:
 
         return model_main(argv[1:])
     args = parse_args(argv)
+    if args.stop_with_parent:
+        stop_with_parent()
 
     def serve_until_stopped() -> int:
         args.secret = startup_secret(args)

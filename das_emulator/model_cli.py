@@ -6,8 +6,8 @@ MuJoCo's viewer or any MJCF tool) and a picture with ``--png FILE``, rendered of
 MuJoCo's renderer where the machine has OpenGL (EGL, else OSMesa, unless ``MUJOCO_GL`` says);
 without one it says so and exits 1, after the text and the XML.
 
-Exit status: 0 done; 2 bad arguments, an unknown device or a family without a model; 1 the
-picture cannot be rendered or a file cannot be written.
+Exit status: 0 done; 2 bad arguments (one line on stderr), an unknown device or a family
+without a model; 1 the picture cannot be rendered or a file cannot be written.
 """
 
 from __future__ import annotations
@@ -20,6 +20,7 @@ from pathlib import Path
 from devices import DEFAULT_DEVICE, available_devices
 from protocol.errors import HapticError
 from runtime.exits import exit_status
+from runtime.options import OneLineParser
 
 
 class RenderError(HapticError):
@@ -27,7 +28,7 @@ class RenderError(HapticError):
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
+    p = OneLineParser(
         prog="python -m das_emulator model",
         description=__doc__,
         formatter_class=argparse.RawDescriptionHelpFormatter,

@@ -3,7 +3,9 @@
 Each command lives in a module of ``host.commands`` exposing ``HELP`` (one line),
 ``add_arguments(parser)`` and ``run(args) -> int``. Errors a person can act on are
 ``CliError`` (or the project's own error types): printed as one line, no traceback; exit
-status 2 for a request that cannot be carried out, 1 when the box or the link failed.
+status 2 for a request that cannot be carried out, 1 when the box or the link failed. Bad
+arguments are one line too (``error: python -m host run: ... (see python -m host run --help)``,
+exit status 2), every command's parser being a ``runtime.options.OneLineParser``.
 """
 
 from __future__ import annotations
@@ -13,6 +15,7 @@ import importlib
 
 from protocol.errors import ConfigurationError
 from runtime.exits import exit_status
+from runtime.options import OneLineParser
 
 #: command -> module implementing it
 COMMANDS: dict[str, str] = {
@@ -32,7 +35,7 @@ class CliError(ConfigurationError):
 
 
 def build_parser() -> tuple[argparse.ArgumentParser, dict]:
-    parser = argparse.ArgumentParser(
+    parser = OneLineParser(
         prog="python -m host", description="Host side of a networked haptic device."
     )
     sub = parser.add_subparsers(dest="command", required=True, metavar="COMMAND")
@@ -50,7 +53,19 @@ def build_parser() -> tuple[argparse.ArgumentParser, dict]:
     return parser, modules
 
 
+def parse_args(parser: argparse.ArgumentParser, argv: list[str] | None) -> argparse.Namespace:
+    """``parser.parse_args``, except that arguments no parser knows are refused by the
+    command's own parser, whose ``--help`` lists what it takes."""
+    args, extra = parser.parse_known_args(argv)
+    if extra:
+        commands = next(
+            a.choices for a in parser._actions if isinstance(a, argparse._SubParsersAction)
+        )
+        commands[args.command].error(f"unrecognized arguments: {' '.join(extra)}")
+    return args
+
+
 def main(argv: list[str] | None = None) -> int:
     parser, modules = build_parser()
-    args = parser.parse_args(argv)
+    args = parse_args(parser, argv)
     return exit_status(lambda: modules[args.command].run(args))

@@ -5,7 +5,7 @@ once."""
 from __future__ import annotations
 
 import argparse
-from typing import Any, Literal, cast
+from typing import Any, Literal, NoReturn, cast
 
 from protocol.errors import ConfigurationError
 from protocol.layouts import CONTROL_BASE_SIZE, CONTROL_SIZES, SAMPLE_BASE_SIZE, SAMPLE_SIZES
@@ -14,6 +14,16 @@ from protocol.layouts import CONTROL_BASE_SIZE, CONTROL_SIZES, SAMPLE_BASE_SIZE,
 Transport = Literal["udp", "tcp"]
 TRANSPORTS: tuple[Transport, ...] = ("udp", "tcp")
 MAX_PORT = 65535
+
+
+class OneLineParser(argparse.ArgumentParser):
+    """An argument parser whose errors are one line on stderr, ``error: PROG: MESSAGE (see
+    PROG --help)``, exit status 2, instead of argparse's usage block; its subparsers are of this
+    class too (argparse makes them of the parent's class)."""
+
+    def error(self, message: str) -> NoReturn:
+        message = " ".join(message.splitlines())
+        self.exit(2, f"error: {self.prog}: {message} (see {self.prog} --help)\n")
 
 
 def check_transport(value: Any, what: str = "transport") -> Transport:

@@ -117,8 +117,7 @@ def test_bad_controller_choices_are_one_line_and_exit_2(args, message) -> None:
     r = cli("host", "run", "--das", "127.0.0.1:9", *args, "--duration", "1")
     assert r.returncode == 2, r.stderr
     assert message in r.stderr
-    if "invalid choice" not in message:  # argparse's own refusal shows the usage first
-        assert len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert len(r.stderr.strip().splitlines()) == 1, r.stderr  # argparse's refusals too
 
 
 def test_the_benchmark_writes_its_json_rows(tmp_path) -> None:

@@ -2,7 +2,8 @@
 paper, section 4.3) as a subprocess, and run the haptic loop against it with the live
 dashboard. Ctrl-C stops both cleanly: the emulator runs in a session of its own, so the
 terminal's Ctrl-C reaches only the host, which ends its loop (zeros, release) and then stops
-the emulator."""
+the emulator. A demo killed outright (kill -9) takes its emulator with it: the emulator stops
+when its stdin, a pipe from the demo, closes (``host.testing.EmulatorProcess``)."""
 
 from __future__ import annotations
 

@@ -4,7 +4,12 @@ tests and a user's own tests (one way to do it). It runs the emulator as a progr
 never imports the emulator's code.
 
 The child gets a session of its own: a Ctrl-C typed in the terminal reaches only the host,
-which then stops its loop cleanly and stops the emulator itself."""
+which then stops its loop cleanly and stops the emulator itself. And it dies with its parent:
+it runs with ``--stop-with-parent``, its stdin a pipe that only this process holds the other
+end of, so that however this process ends (kill -9 included) the emulator stops within
+moments and frees its ports (a pipe rather than Linux's ``PR_SET_PDEATHSIG``, which follows the
+thread that started the child rather than its process and needs an unsafe ``preexec_fn``:
+see ``das_emulator.cli.stop_with_parent``)."""
 
 from __future__ import annotations
 
@@ -18,6 +23,7 @@ import time
 from dataclasses import dataclass, field
 
 from protocol.errors import HapticError
+from runtime.options import check_port
 
 _LISTEN = re.compile(r"data udp\+tcp (\S+):(\d+), management tcp \S+:(\d+)")
 
@@ -28,7 +34,11 @@ class EmulatorStartError(HapticError):
 
 @dataclass
 class EmulatorProcess:
-    """A running ``python -m das_emulator``; a context manager that stops it on exit."""
+    """A running ``python -m das_emulator``; a context manager that stops it on exit.
+
+    ``port`` is the data port to listen on (0, the default: any free one) and ``mgmt_port`` the
+    management port (0, the default: ``port + 1`` when a port is given, else any free one);
+    once started, ``data_port`` and ``mgmt_port`` say where it listens."""
 
     args: list[str] = field(default_factory=list)
     start_timeout_s: float = 10.0
@@ -37,17 +47,23 @@ class EmulatorProcess:
     mgmt_port: int = 0
     proc: subprocess.Popen | None = None
     output: list[str] = field(default_factory=list)
+    port: int = 0
 
     @property
     def das(self) -> str:
         return f"{self.host}:{self.data_port}"
 
     def start(self) -> EmulatorProcess:
+        port = check_port(self.port, "port", allow_zero=True)
+        mgmt_port = check_port(self.mgmt_port, "mgmt_port", allow_zero=True)
+        if mgmt_port == 0 and port != 0:
+            mgmt_port = port + 1
+        ports = ["--port", str(port), "--mgmt-port", str(mgmt_port)]
         self.proc = subprocess.Popen(
-            [sys.executable, "-m", "das_emulator", "--port", "0", "--mgmt-port", "0", *self.args],
+            [sys.executable, "-m", "das_emulator", *ports, "--stop-with-parent", *self.args],
             stdout=subprocess.PIPE,
             stderr=subprocess.STDOUT,
-            stdin=subprocess.DEVNULL,
+            stdin=subprocess.PIPE,  # never written: its end of file says this process is gone
             text=True,
             env=dict(os.environ, PYTHONUNBUFFERED="1"),
             start_new_session=True,  # the terminal's SIGINT is the host's to handle
@@ -93,6 +109,11 @@ class EmulatorProcess:
         if self.proc is not None and self.proc.poll() is None:
             self.proc.kill()
             self.proc.wait(5)
+        self._close_stdin()
+
+    def _close_stdin(self) -> None:
+        if self.proc is not None and self.proc.stdin is not None:
+            self.proc.stdin.close()
 
     def stop(self, timeout_s: float = 5.0) -> int | None:
         """SIGINT (the emulator prints its counters), then kill if it lingers."""
@@ -106,6 +127,7 @@ class EmulatorProcess:
             except subprocess.TimeoutExpired:
                 proc.kill()
                 proc.wait(timeout_s)
+        self._close_stdin()
         return proc.returncode
 
     def __enter__(self) -> EmulatorProcess:

@@ -108,8 +108,10 @@ def test_bad_ports_and_watchdog_give_argparse_errors(args, words):
     r = emulator(*args)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and r.stdout == ""
-    last = r.stderr.strip().splitlines()[-1]
-    assert last.startswith("python -m das_emulator: error: ") and words in last
+    lines = r.stderr.splitlines()
+    assert len(lines) == 1, r.stderr  # one line, no usage block
+    assert lines[0].startswith("error: python -m das_emulator: ") and words in lines[0]
+    assert lines[0].endswith(" (see python -m das_emulator --help)")
 
 
 @pytest.mark.parametrize("kind", [socket.SOCK_DGRAM, socket.SOCK_STREAM])

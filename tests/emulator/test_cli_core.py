@@ -34,9 +34,11 @@ def test_bad_ports_and_watchdog_are_refused_by_the_parser(args, words, capsys):
     with pytest.raises(SystemExit) as info:
         cli.parse_args(args)
     assert info.value.code == 2
-    last = capsys.readouterr().err.strip().splitlines()[-1]
-    assert last.startswith("python -m das_emulator: error: ")
-    assert words in last
+    lines = capsys.readouterr().err.splitlines()
+    assert len(lines) == 1  # one line, no usage block
+    assert lines[0].startswith("error: python -m das_emulator: ")
+    assert lines[0].endswith(" (see python -m das_emulator --help)")
+    assert words in lines[0]
 
 
 def test_good_ports_and_watchdog_pass():
