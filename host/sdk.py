@@ -72,13 +72,21 @@ class ServoScene(Scene):
 
 
 class Servo:
-    """A box and its device driven by a background servo; see the module docstring. Built by
-    ``host.open``; use it as a context manager (or ``start()`` and ``close()``)."""
+    """A box and its device driven by a background servo; see the module docstring.
+    ``host.open`` is this class; use it as a context manager (or ``start()`` and ``close()``).
+
+    ``das``: "HOST:PORT", or a ``LinkOptions`` for every option of ``host.connect``;
+    ``device`` and ``mgmt_port`` as there. ``rate_hz``: the servo's fixed rate; ``scene``:
+    rendered besides the user's force (None: none); ``force_timeout_s``: how long a force or
+    torques set hold; ``realtime_priority``, ``stability``, ``record``, ``overwrite``: as
+    ``run``'s. Every argument is checked here, before any I/O."""
 
     def __init__(
         self,
-        options: LinkOptions,
+        das: str | LinkOptions,
         *,
+        device: Any = None,
+        mgmt_port: int | None = None,
         rate_hz: float = DEFAULT_SERVO_RATE_HZ,
         scene: Any = None,
         force_timeout_s: float = DEFAULT_FORCE_TIMEOUT_S,
@@ -87,6 +95,13 @@ class Servo:
         record: Any = None,
         overwrite: bool = False,
     ) -> None:
+        if isinstance(das, LinkOptions):
+            if device is not None or mgmt_port is not None:
+                raise ConfigurationError("give device and mgmt_port in the LinkOptions")
+            options = das
+        else:
+            chosen = {} if device is None else {"device": device}
+            options = LinkOptions(das, **chosen, mgmt_port=mgmt_port)
         self.options = options
         self.dev = HapticDevice(options)
         if not (isinstance(force_timeout_s, int | float) and 0.0 < force_timeout_s < math.inf):
@@ -321,40 +336,5 @@ def _finite_values(values: Sequence[float], n: int, what: str, unit: str) -> tup
     return out
 
 
-def open(
-    das: str | LinkOptions,
-    *,
-    device: Any = None,
-    rate_hz: float = DEFAULT_SERVO_RATE_HZ,
-    scene: Any = None,
-    force_timeout_s: float = DEFAULT_FORCE_TIMEOUT_S,
-    realtime_priority: int | None = None,
-    stability: str = "refuse",
-    record: Any = None,
-    overwrite: bool = False,
-    mgmt_port: int | None = None,
-) -> Servo:
-    """A device with a background servo (see the module docstring), started by ``with``.
-    ``das``: "HOST:PORT", or a ``LinkOptions`` for every option of ``host.connect``;
-    ``device`` and ``mgmt_port`` as there. ``rate_hz``: the servo's fixed rate; ``scene``:
-    rendered besides the user's force (None: none); ``force_timeout_s``: how long a force or
-    torques set hold; ``realtime_priority``, ``stability``, ``record``, ``overwrite``: as
-    ``run``'s."""
-    if isinstance(das, LinkOptions):
-        if device is not None or mgmt_port is not None:
-            raise ConfigurationError("give device and mgmt_port in the LinkOptions")
-        options = das
-    else:
-        options = LinkOptions(
-            das, **({} if device is None else {"device": device}), mgmt_port=mgmt_port
-        )
-    return Servo(
-        options,
-        rate_hz=rate_hz,
-        scene=scene,
-        force_timeout_s=force_timeout_s,
-        realtime_priority=realtime_priority,
-        stability=stability,
-        record=record,
-        overwrite=overwrite,
-    )
+#: ``with host.open("HOST:PORT", device=..., rate_hz=1000.0, ...) as dev:`` (``Servo``)
+open = Servo
